@@ -73,7 +73,9 @@ class Joint:
     """A hinge joint moving ``body`` relative to its parent.
 
     ``lower``/``upper`` rad; ``max_speed`` rad/s; ``max_torque`` N·m; ``kp`` N·m/rad,
-    ``kv`` N·m·s/rad and ``armature`` kg·m² describe the twin's position servo.
+    ``kv`` N·m·s/rad and ``armature`` kg·m² describe the twin's position servo;
+    ``no_load_speed`` rad/s (>= ``max_speed``) is the motor's (or muscle's) speed at which
+    the torque it can give falls to zero.
     """
 
     name: str
@@ -86,6 +88,7 @@ class Joint:
     kp: float
     kv: float
     armature: float
+    no_load_speed: float
     servo: str | None = None
 
 
@@ -289,7 +292,8 @@ class _Parser:
         name = self.field(raw, "name", where, str)
         where = f"joints[{index}] ({name})"
         self.check_keys(raw, {"name", "body", "axis", "range_deg", "max_speed_rad_s",
-                              "max_torque_nm", "kp", "kv", "armature", "servo"}, where)
+                              "max_torque_nm", "kp", "kv", "armature", "no_load_speed_rad_s",
+                              "servo"}, where)
         if name in known:
             raise self.fail(f"{where}.name", f"duplicate name {name!r}",
                             "give each joint its own name")
@@ -313,14 +317,20 @@ class _Parser:
         if servo is not None and not isinstance(servo, str):
             raise self.fail(f"{where}.servo", f"expected a model name, got {servo!r}",
                             "write e.g. XM430-W350")
+        max_speed = self.number(raw, "max_speed_rad_s", where, positive=True)
+        no_load_speed = self.number(raw, "no_load_speed_rad_s", where, positive=True)
+        if no_load_speed < max_speed:
+            raise self.fail(f"{where}.no_load_speed_rad_s",
+                            f"{no_load_speed} is below max_speed_rad_s {max_speed}",
+                            "give the motor's no-load speed, at least the speed limit")
         return Joint(
             name=name, body=body, axis=axis, lower=math.radians(lo), upper=math.radians(hi),
-            max_speed=self.number(raw, "max_speed_rad_s", where, positive=True),
+            max_speed=max_speed,
             max_torque=self.number(raw, "max_torque_nm", where, positive=True),
             kp=self.number(raw, "kp", where, positive=True),
             kv=self.number(raw, "kv", where, positive=True),
             armature=self.number(raw, "armature", where, positive=True),
-            servo=servo,
+            no_load_speed=no_load_speed, servo=servo,
         )
 
     def body_ref(self, raw: dict[str, Any], key: str, bodies: set[str]) -> str:

@@ -9,7 +9,11 @@ Servo model: each actuator integrates its control (a setpoint velocity, rad/s, l
 the joint's max speed) into its activation (the setpoint, limited to the joint range) and
 pushes with ``kp * (setpoint - q) - kv * qdot``, limited to the joint's max torque. That is
 a Dynamixel in position mode with a profile velocity: the setpoint never moves faster than
-the speed limit and the torque never exceeds the limit.
+the speed limit and the torque never exceeds the limit. The motor's back-EMF is joint
+damping ``max_torque / no_load_speed`` outside that limit: the torque the servo can give
+falls to zero at its no-load speed, so neither its own push nor the torso swinging on it
+drives a joint much past its speed limit (without it the waist yaw servo, saturated, was
+whipped to twice its limit by the pitch and roll servos' motion).
 
 ``python -m sim.mjcf rig out.xml`` writes the generated XML, which MuJoCo's viewer opens
 (``python -m mujoco.viewer --mjcf out.xml``).
@@ -113,6 +117,7 @@ def build_spec(desc: Description) -> mujoco.MjSpec:
     bearing = load_bearing_joints(desc)
     for joint in desc.joints:
         share = LOAD_SHARE if joint.name in bearing else 1.0
+        spec.joint(joint.name).damping = [share * joint.max_torque / joint.no_load_speed, 0, 0]
         spec.add_actuator(
             name=joint.name, target=joint.name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
             dyntype=mujoco.mjtDyn.mjDYN_INTEGRATOR, gaintype=mujoco.mjtGain.mjGAIN_FIXED,

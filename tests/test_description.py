@@ -72,6 +72,9 @@ def _set_body(raw: dict, name: str, key: str, value: object) -> None:
          r"control_period_s: 0.015 s is not a whole number of physics steps"),
         (lambda r: _set_joint(r, "neck_yaw", "max_speed_rad_s", "fast"),
          r"\(neck_yaw\)\.max_speed_rad_s: expected float, got 'fast'"),
+        (lambda r: _set_joint(r, "neck_yaw", "no_load_speed_rad_s", 5.0),
+         r"\(neck_yaw\)\.no_load_speed_rad_s: 5.0 is below max_speed_rad_s 5.4; give the "
+         r"motor's no-load speed"),
         (lambda r: _set_joint(r, "neck_yaw", "gear", 3),
          r"\(neck_yaw\): unknown field\(s\) gear"),
         (lambda r: r["crouch_pose_deg"].update(left_knee=170),

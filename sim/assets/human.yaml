@@ -57,15 +57,15 @@ bodies:
 # armature stands for the muscles' own inertia; it also keeps the stiff position loops
 # stable at the 10 ms physics step (the hanging leg's light foot oscillated without it).
 joints:
-  - {name: left_ankle_pitch,  body: left_shin,  axis: [0, 1, 0],  range_deg: [-20, 35], max_speed_rad_s: 5.0, max_torque_nm: 150, kp: 3000, kv: 300, armature: 0.5}
-  - {name: left_knee,         body: left_thigh, axis: [0, -1, 0], range_deg: [0, 140],  max_speed_rad_s: 6.0, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
-  - {name: left_hip_pitch,    body: pelvis,     axis: [0, 1, 0],  range_deg: [-20, 110], max_speed_rad_s: 6.0, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
-  - {name: right_hip_pitch,   body: right_thigh, axis: [0, -1, 0], range_deg: [-20, 110], max_speed_rad_s: 6.0, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
-  - {name: right_knee,        body: right_shin, axis: [0, 1, 0],  range_deg: [0, 140],  max_speed_rad_s: 6.0, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
-  - {name: right_ankle_pitch, body: right_foot, axis: [0, -1, 0], range_deg: [-20, 35], max_speed_rad_s: 5.0, max_torque_nm: 150, kp: 3000, kv: 300, armature: 0.5}
-  - {name: waist_yaw,   body: abdomen, axis: [0, 0, 1], range_deg: [-45, 45], max_speed_rad_s: 3.0, max_torque_nm: 100, kp: 1500, kv: 100, armature: 0.3}
-  - {name: waist_pitch, body: abdomen, axis: [0, 1, 0], range_deg: [-25, 70], max_speed_rad_s: 3.0, max_torque_nm: 150, kp: 2000, kv: 120, armature: 0.3}
-  - {name: waist_roll,  body: abdomen, axis: [1, 0, 0], range_deg: [-30, 30], max_speed_rad_s: 3.0, max_torque_nm: 150, kp: 2000, kv: 120, armature: 0.3}
-  - {name: neck_yaw,    body: head,    axis: [0, 0, 1], range_deg: [-70, 70], max_speed_rad_s: 5.0, max_torque_nm: 20, kp: 150, kv: 6, armature: 0.05}
-  - {name: neck_pitch,  body: head,    axis: [0, 1, 0], range_deg: [-50, 60], max_speed_rad_s: 5.0, max_torque_nm: 20, kp: 150, kv: 6, armature: 0.05}
-  - {name: neck_roll,   body: head,    axis: [1, 0, 0], range_deg: [-40, 40], max_speed_rad_s: 5.0, max_torque_nm: 20, kp: 150, kv: 6, armature: 0.05}
+  - {name: left_ankle_pitch,  body: left_shin,  axis: [0, 1, 0],  range_deg: [-20, 35], max_speed_rad_s: 5.0, no_load_speed_rad_s: 6.0, max_torque_nm: 150, kp: 3000, kv: 300, armature: 0.5}
+  - {name: left_knee,         body: left_thigh, axis: [0, -1, 0], range_deg: [0, 140],  max_speed_rad_s: 6.0, no_load_speed_rad_s: 7.2, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
+  - {name: left_hip_pitch,    body: pelvis,     axis: [0, 1, 0],  range_deg: [-20, 110], max_speed_rad_s: 6.0, no_load_speed_rad_s: 7.2, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
+  - {name: right_hip_pitch,   body: right_thigh, axis: [0, -1, 0], range_deg: [-20, 110], max_speed_rad_s: 6.0, no_load_speed_rad_s: 7.2, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
+  - {name: right_knee,        body: right_shin, axis: [0, 1, 0],  range_deg: [0, 140],  max_speed_rad_s: 6.0, no_load_speed_rad_s: 7.2, max_torque_nm: 200, kp: 3000, kv: 300, armature: 0.5}
+  - {name: right_ankle_pitch, body: right_foot, axis: [0, -1, 0], range_deg: [-20, 35], max_speed_rad_s: 5.0, no_load_speed_rad_s: 6.0, max_torque_nm: 150, kp: 3000, kv: 300, armature: 0.5}
+  - {name: waist_yaw,   body: abdomen, axis: [0, 0, 1], range_deg: [-45, 45], max_speed_rad_s: 3.0, no_load_speed_rad_s: 3.6, max_torque_nm: 100, kp: 1500, kv: 100, armature: 0.3}
+  - {name: waist_pitch, body: abdomen, axis: [0, 1, 0], range_deg: [-25, 70], max_speed_rad_s: 3.0, no_load_speed_rad_s: 3.6, max_torque_nm: 150, kp: 2000, kv: 120, armature: 0.3}
+  - {name: waist_roll,  body: abdomen, axis: [1, 0, 0], range_deg: [-30, 30], max_speed_rad_s: 3.0, no_load_speed_rad_s: 3.6, max_torque_nm: 150, kp: 2000, kv: 120, armature: 0.3}
+  - {name: neck_yaw,    body: head,    axis: [0, 0, 1], range_deg: [-70, 70], max_speed_rad_s: 5.0, no_load_speed_rad_s: 6.0, max_torque_nm: 20, kp: 150, kv: 6, armature: 0.05}
+  - {name: neck_pitch,  body: head,    axis: [0, 1, 0], range_deg: [-50, 60], max_speed_rad_s: 5.0, no_load_speed_rad_s: 6.0, max_torque_nm: 20, kp: 150, kv: 6, armature: 0.05}
+  - {name: neck_roll,   body: head,    axis: [1, 0, 0], range_deg: [-40, 40], max_speed_rad_s: 5.0, no_load_speed_rad_s: 6.0, max_torque_nm: 20, kp: 150, kv: 6, armature: 0.05}
