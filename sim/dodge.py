@@ -24,10 +24,12 @@ from mujoco import batch as mjbatch
 
 from sim.config import DodgeConfig
 from sim.geometry import ballistic_points, part_distances, path_samples
-from sim.observation import SphereState, observe, sphere_clearance
+from sim.observation import OBSERVATION_NAMES, SphereState, observe, sphere_clearance
 from sim.rewards import (
     REWARD_TERMS,
     RewardBodies,
+    clearance_potential,
+    flight_clearance,
     hit_reward,
     step_rewards,
 )
@@ -42,6 +44,7 @@ THROW_CHUNK = 32
 PATH_SPACING_M = 0.01
 """Spacing of the hit checks along the sphere's path: fine enough to tell which of two
 adjacent parts it touches first, and far below the thinnest part plus a sphere's diameter."""
+_TIME_TO_PASS = OBSERVATION_NAMES.index("time_to_pass")
 BODY_MOTION_BOUND_M = 0.1
 """Upper bound of how far any part moves in one control step (5 rad/s at 1 m for 20 ms)."""
 
@@ -108,6 +111,7 @@ class DodgeTask:
         self.queued: list[list[Throw]] = [[] for _ in range(n)]
         self.last_gap = np.full(n, np.inf)
         self.episode_terms = {name: np.zeros(n) for name in REWARD_TERMS}
+        self.potential = np.zeros(n)  # the clearance shaping's phi (sim.rewards)
 
     # -- episode control -------------------------------------------------------------------
 
@@ -147,6 +151,7 @@ class DodgeTask:
         self.launched[ids] = False
         self.min_clearance[ids] = np.inf
         self.last_gap[ids] = np.inf
+        self.potential[ids] = 0.0
         for total in self.episode_terms.values():
             total[ids] = 0.0
         self.qpos[np.ix_(ids, self.twin.joint_qpos)] = self.twin.still_q
@@ -186,6 +191,23 @@ class DodgeTask:
         return obs, pose, gaps
 
     # -- stepping --------------------------------------------------------------------------
+
+    def _shaping(self, live: np.ndarray, pose: BodyPose, sphere: SphereState,
+                 obs: np.ndarray) -> np.ndarray:
+        """Return the clearance shaping reward (n,): the change of its potential, which is
+        0 wherever no sphere is in flight (``live`` (n,) bool)."""
+        rewards = self.config.rewards
+        potential = np.zeros(self.n)
+        ids = np.nonzero(live)[0] if rewards.clearance_per_m > 0 else np.zeros(0, dtype=int)
+        if len(ids):
+            clearance = flight_clearance(
+                pose.part_centers[ids], pose.part_rotations[ids], sphere.position[ids],
+                sphere.velocity[ids], self.radius[ids], obs[ids, _TIME_TO_PASS],
+                self.twin.shapes)
+            potential[ids] = clearance_potential(clearance, rewards)
+        reward = potential - self.potential
+        self.potential = potential
+        return reward
 
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every simulation one control step under ``action`` (n, 7)."""
@@ -248,6 +270,7 @@ class DodgeTask:
         fell = (com_margin < 0) & ~hit
 
         terms = step_rewards(pose, self.bodies, twin.polygon, self.config.rewards)
+        terms["clearance"] = self._shaping(flying & ~hit & ~passed & ~fell, pose, sphere, obs)
         rank = np.where(hit, twin.shapes.vulnerability[np.maximum(hit_part, 0)], 0)
         terms["hit"] = np.where(hit, hit_reward(rank, self.max_rank, self.config.rewards), 0.0)
         terms["fall"] = np.where(fell, self.config.rewards.fall, 0.0)

@@ -16,6 +16,14 @@ more), as the paper asks. The alphas:
 - com: the distance between the support polygon's centre and the CoM's ground
   projection, cm, every step.
 
+Shaping (ours, off in the paper's defaults): ``clearance_per_m`` > 0 adds a potential-based
+term (Ng, Harada and Russell, 1999), ``phi' - phi`` per step with ``phi`` =
+``clearance_per_m`` x the clearance (m, clipped to +-``clearance_cap_m``) by which the
+sphere's free flight would pass the body held in its current pose, 0 with no sphere. Over an
+episode it sums to zero (no sphere at its start or end), so it changes no outcome's worth;
+it pays each step for moving out of the path, which a policy finds late or never from the
+end-of-episode dodge reward alone.
+
 Terminal rewards: a hit costs ``hit_per_rank * (max_rank + 1 - rank)`` (the head, rank 1,
 costs most); the CoM leaving the support polygon gives -5 and ends the episode; a sphere
 that passes untouched gives +5 and ends it. The paper gives the hit no scale; ours (1 per
@@ -29,12 +37,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.geometry import SupportPolygon
+from sim.geometry import GRAVITY, PartShapes, SupportPolygon, part_distances
 from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
+SHAPING_TERMS = ("clearance",)
 TERMINAL_TERMS = ("hit", "fall", "dodge")
-REWARD_TERMS = STEP_TERMS + TERMINAL_TERMS
+REWARD_TERMS = STEP_TERMS + SHAPING_TERMS + TERMINAL_TERMS
+CLEARANCE_WINDOW_S = 0.12
+CLEARANCE_POINTS = 24
 
 
 @dataclass(frozen=True)
@@ -42,7 +53,8 @@ class RewardConfig:
     """Reward weights; the defaults are the paper's.
 
     ``*_scale`` multiply each alpha (crouch 3, torso 1, neck 0.5, com 1 per cm);
-    ``step_weight`` multiplies every step reward (1 in the paper).
+    ``step_weight`` multiplies every step reward (1 in the paper); ``clearance_per_m``
+    (1/m, 0: off) and ``clearance_cap_m`` (m) set the clearance shaping (module docstring).
     """
 
     crouch_scale: float = 3.0
@@ -53,6 +65,8 @@ class RewardConfig:
     hit_per_rank: float = 1.0
     fall: float = -5.0
     dodge: float = 5.0
+    clearance_per_m: float = 0.0
+    clearance_cap_m: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -98,6 +112,31 @@ def step_rewards(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
     """Return each step reward term (...,) by Equation 1."""
     return {name: config.step_weight * equation1(alpha)
             for name, alpha in step_alphas(pose, bodies, polygon, config).items()}
+
+
+def flight_clearance(centers: np.ndarray, rotations: np.ndarray, position: np.ndarray,
+                     velocity: np.ndarray, radius: np.ndarray, time_to_pass: np.ndarray,
+                     shapes: PartShapes, window_s: float = CLEARANCE_WINDOW_S,
+                     n_points: int = CLEARANCE_POINTS) -> np.ndarray:
+    """Return (k,) m: how far the sphere's free flight passes from the body held still.
+
+    ``centers`` (k, n_parts, 3) m and ``rotations`` (k, n_parts, 3, 3): the body's parts
+    now (``BodyPose.part_centers``, ``part_rotations``); ``position``, ``velocity`` (k, 3) m, m/s; ``radius`` (k,) m; ``time_to_pass`` (k,) s
+    (the observation's). The path is sampled ``n_points`` times over ``window_s`` either
+    side of the pass (about 5 cm apart at 6 m/s); negative: the sphere would hit.
+    """
+    start = np.maximum(time_to_pass - window_s, 0.0)
+    t = start[:, None] + 2 * window_s * np.linspace(0.0, 1.0, n_points)[None, :]
+    points = position[:, None, :] + velocity[:, None, :] * t[..., None] \
+        + 0.5 * GRAVITY * (t**2)[..., None]
+    d = part_distances(points, centers, rotations, shapes)
+    return d.min(axis=(1, 2)) - radius
+
+
+def clearance_potential(clearance: np.ndarray, config: RewardConfig) -> np.ndarray:
+    """Return the shaping potential (...,) for predicted clearances (...,) m."""
+    cap = config.clearance_cap_m
+    return config.clearance_per_m * np.clip(clearance, -cap, cap)
 
 
 def hit_reward(rank: np.ndarray, max_rank: int, config: RewardConfig) -> np.ndarray:
