@@ -31,6 +31,7 @@ from sim.rewards import (
     clearance_potential,
     flight_clearance,
     hit_reward,
+    neutral_reward,
     step_rewards,
 )
 from sim.throws import Throw, ThrowSampler
@@ -270,7 +271,10 @@ class DodgeTask:
         fell = (com_margin < 0) & ~hit
 
         terms = step_rewards(pose, self.bodies, twin.polygon, self.config.rewards)
-        terms["clearance"] = self._shaping(flying & ~hit & ~passed & ~fell, pose, sphere, obs)
+        in_flight = flying & ~hit & ~passed & ~fell
+        terms["clearance"] = self._shaping(in_flight, pose, sphere, obs)
+        terms["neutral"] = neutral_reward(self.qpos[:, twin.joint_qpos], twin.still_q,
+                                          in_flight, self.config.rewards)
         rank = np.where(hit, twin.shapes.vulnerability[np.maximum(hit_part, 0)], 0)
         terms["hit"] = np.where(hit, hit_reward(rank, self.max_rank, self.config.rewards), 0.0)
         terms["fall"] = np.where(fell, self.config.rewards.fall, 0.0)

@@ -22,7 +22,10 @@ term (Ng, Harada and Russell, 1999), ``phi' - phi`` per step with ``phi`` =
 sphere's free flight would pass the body held in its current pose, 0 with no sphere. Over an
 episode it sums to zero (no sphere at its start or end), so it changes no outcome's worth;
 it pays each step for moving out of the path, which a policy finds late or never from the
-end-of-episode dodge reward alone.
+end-of-episode dodge reward alone. ``neutral_per_rad`` > 0 charges, each step with no
+sphere in flight, that much per radian of the joint farthest from the neutral pose: the
+paper's Equation 1 is nearly flat near rest (0.0100 at 0 deg+, 0.0103 at 3 deg), so nothing
+else brings the body back between throws.
 
 Terminal rewards: a hit costs ``hit_per_rank * (max_rank + 1 - rank)`` (the head, rank 1,
 costs most); the CoM leaving the support polygon gives -5 and ends the episode; a sphere
@@ -41,7 +44,7 @@ from sim.geometry import GRAVITY, PartShapes, SupportPolygon, part_distances
 from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
-SHAPING_TERMS = ("clearance",)
+SHAPING_TERMS = ("clearance", "neutral")
 TERMINAL_TERMS = ("hit", "fall", "dodge")
 REWARD_TERMS = STEP_TERMS + SHAPING_TERMS + TERMINAL_TERMS
 CLEARANCE_WINDOW_S = 0.12
@@ -54,7 +57,8 @@ class RewardConfig:
 
     ``*_scale`` multiply each alpha (crouch 3, torso 1, neck 0.5, com 1 per cm);
     ``step_weight`` multiplies every step reward (1 in the paper); ``clearance_per_m``
-    (1/m, 0: off) and ``clearance_cap_m`` (m) set the clearance shaping (module docstring).
+    (1/m, 0: off) and ``clearance_cap_m`` (m) set the clearance shaping, ``neutral_per_rad``
+    (1/rad, 0: off) the return to neutral (module docstring).
     """
 
     crouch_scale: float = 3.0
@@ -67,6 +71,7 @@ class RewardConfig:
     dodge: float = 5.0
     clearance_per_m: float = 0.0
     clearance_cap_m: float = 0.1
+    neutral_per_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -137,6 +142,17 @@ def clearance_potential(clearance: np.ndarray, config: RewardConfig) -> np.ndarr
     """Return the shaping potential (...,) for predicted clearances (...,) m."""
     cap = config.clearance_cap_m
     return config.clearance_per_m * np.clip(clearance, -cap, cap)
+
+
+def neutral_reward(q: np.ndarray, neutral_q: np.ndarray, in_flight: np.ndarray,
+                   config: RewardConfig) -> np.ndarray:
+    """Return the return-to-neutral reward (k,) for joint angles ``q`` (k, n) rad.
+
+    ``neutral_q`` (n,) rad the neutral pose; ``in_flight`` (k,) bool: a sphere is coming,
+    when the term is zero.
+    """
+    away = np.abs(q - neutral_q).max(axis=-1)
+    return np.where(in_flight, 0.0, -config.neutral_per_rad * away)
 
 
 def hit_reward(rank: np.ndarray, max_rank: int, config: RewardConfig) -> np.ndarray:
