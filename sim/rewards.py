@@ -126,9 +126,10 @@ def flight_clearance(centers: np.ndarray, rotations: np.ndarray, position: np.nd
     """Return (k,) m: how far the sphere's free flight passes from the body held still.
 
     ``centers`` (k, n_parts, 3) m and ``rotations`` (k, n_parts, 3, 3): the body's parts
-    now (``BodyPose.part_centers``, ``part_rotations``); ``position``, ``velocity`` (k, 3) m, m/s; ``radius`` (k,) m; ``time_to_pass`` (k,) s
-    (the observation's). The path is sampled ``n_points`` times over ``window_s`` either
-    side of the pass (about 5 cm apart at 6 m/s); negative: the sphere would hit.
+    now (``BodyPose.part_centers``, ``part_rotations``); ``position``, ``velocity`` (k, 3)
+    m, m/s; ``radius`` (k,) m; ``time_to_pass`` (k,) s (the observation's). The path is
+    sampled ``n_points`` times over ``window_s`` either side of the pass (6 cm apart at
+    6 m/s); negative: the sphere would hit.
     """
     start = np.maximum(time_to_pass - window_s, 0.0)
     t = start[:, None] + 2 * window_s * np.linspace(0.0, 1.0, n_points)[None, :]
