@@ -6,7 +6,10 @@ throws from its own random generator, so simulation i of a batch seeded s replay
 single env seeded s + i exactly.
 
 An episode: the rig stands at neutral; after a random launch delay the sphere is thrown
-(a sampled throw, or one given); every control step the policy's action becomes joint
+(a sampled throw, or one given) at its target part where that part is at the launch: a
+throw aimed at the still body moves with the part, as a thrower aims at the body he sees,
+so a pose taken before the launch gains nothing (policies learned to wait in a turned
+"ready" pose otherwise); every control step the policy's action becomes joint
 targets, the servo setpoints move toward them within the speed limits and the physics
 advances. The episode ends when the sphere hits a part (terminal hit reward), when the
 CoM leaves the support polygon (fall), or ``settle_s`` after the sphere passed untouched
@@ -24,12 +27,10 @@ from mujoco import batch as mjbatch
 
 from sim.config import DodgeConfig
 from sim.geometry import ballistic_points, part_distances, path_samples
-from sim.observation import OBSERVATION_NAMES, SphereState, observe, sphere_clearance
+from sim.observation import SphereState, observe, sphere_clearance
 from sim.rewards import (
     REWARD_TERMS,
     RewardBodies,
-    clearance_potential,
-    flight_clearance,
     hit_reward,
     neutral_reward,
     step_rewards,
@@ -45,7 +46,6 @@ THROW_CHUNK = 32
 PATH_SPACING_M = 0.01
 """Spacing of the hit checks along the sphere's path: fine enough to tell which of two
 adjacent parts it touches first, and far below the thinnest part plus a sphere's diameter."""
-_TIME_TO_PASS = OBSERVATION_NAMES.index("time_to_pass")
 BODY_MOTION_BOUND_M = 0.1
 """Upper bound of how far any part moves in one control step (5 rad/s at 1 m for 20 ms)."""
 
@@ -104,6 +104,7 @@ class DodgeTask:
         self.launch_step = np.zeros(n, dtype=int)
         self.settle_left = np.full(n, -1)
         self.launched = np.zeros(n, dtype=bool)
+        self.target_part = np.full(n, -1)  # the throw's aimed part (-1: none named)
         self.throw_pos = np.zeros((n, 3))
         self.throw_vel = np.zeros((n, 3))
         self.radius = np.full(n, config.throws.radius_m[0])
@@ -112,7 +113,6 @@ class DodgeTask:
         self.queued: list[list[Throw]] = [[] for _ in range(n)]
         self.last_gap = np.full(n, np.inf)
         self.episode_terms = {name: np.zeros(n) for name in REWARD_TERMS}
-        self.potential = np.zeros(n)  # the clearance shaping's phi (sim.rewards)
 
     # -- episode control -------------------------------------------------------------------
 
@@ -142,6 +142,8 @@ class DodgeTask:
             self.throws[i] = throw
             self.launch_step[i] = round(rng.uniform(*ep.launch_delay_s) / self.dt)
             self.throw_pos[i] = throw.position
+            self.target_part[i] = (self.twin.part_index(throw.target) if throw.target
+                                   else -1)
             self.throw_vel[i] = throw.velocity
             self.radius[i] = throw.radius
             self.geom_size[i, self.twin.ball_geom, 0] = throw.radius
@@ -152,7 +154,6 @@ class DodgeTask:
         self.launched[ids] = False
         self.min_clearance[ids] = np.inf
         self.last_gap[ids] = np.inf
-        self.potential[ids] = 0.0
         for total in self.episode_terms.values():
             total[ids] = 0.0
         self.qpos[np.ix_(ids, self.twin.joint_qpos)] = self.twin.still_q
@@ -166,6 +167,15 @@ class DodgeTask:
         self.qpos[ids, qa:qa + 3] = self.twin.parking
         self.qpos[ids, qa + 3:qa + 7] = (1, 0, 0, 0)
         self.qvel[ids, da:da + 6] = 0
+
+    def _aim_at_launch(self, ids: np.ndarray) -> None:
+        """Move the throws of simulations ``ids`` with their target parts' displacement
+        from the still pose (throws without a named target fly as given)."""
+        ids = ids[self.target_part[ids] >= 0]
+        if len(ids):
+            part = self.target_part[ids]
+            now = self.geom_xpos[ids, self.twin.part_geoms[part]]
+            self.throw_pos[ids] += now - self.twin.still_pose.part_centers[part]
 
     def _flying(self) -> np.ndarray:
         """Return (n,) bool: the sphere is in the air (launched, not yet past)."""
@@ -193,23 +203,6 @@ class DodgeTask:
 
     # -- stepping --------------------------------------------------------------------------
 
-    def _shaping(self, live: np.ndarray, pose: BodyPose, sphere: SphereState,
-                 obs: np.ndarray) -> np.ndarray:
-        """Return the clearance shaping reward (n,): the change of its potential, which is
-        0 wherever no sphere is in flight (``live`` (n,) bool)."""
-        rewards = self.config.rewards
-        potential = np.zeros(self.n)
-        ids = np.nonzero(live)[0] if rewards.clearance_per_m > 0 else np.zeros(0, dtype=int)
-        if len(ids):
-            clearance = flight_clearance(
-                pose.part_centers[ids], pose.part_rotations[ids], sphere.position[ids],
-                sphere.velocity[ids], self.radius[ids], obs[ids, _TIME_TO_PASS],
-                self.twin.shapes)
-            potential[ids] = clearance_potential(clearance, rewards)
-        reward = potential - self.potential
-        self.potential = potential
-        return reward
-
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every simulation one control step under ``action`` (n, 7)."""
         twin, n = self.twin, self.n
@@ -221,6 +214,7 @@ class DodgeTask:
         self.launched |= launch
         qa, da = twin.ball_qpos, twin.ball_dof
         if launch.any():
+            self._aim_at_launch(np.nonzero(launch)[0])
             self.qpos[launch, qa:qa + 3] = self.throw_pos[launch]
             self.qvel[launch, da:da + 3] = self.throw_vel[launch]
         flying = self._flying()
@@ -272,7 +266,6 @@ class DodgeTask:
 
         terms = step_rewards(pose, self.bodies, twin.polygon, self.config.rewards)
         in_flight = flying & ~hit & ~passed & ~fell
-        terms["clearance"] = self._shaping(in_flight, pose, sphere, obs)
         terms["neutral"] = neutral_reward(self.qpos[:, twin.joint_qpos], twin.still_q,
                                           in_flight, self.config.rewards)
         rank = np.where(hit, twin.shapes.vulnerability[np.maximum(hit_part, 0)], 0)

@@ -16,13 +16,7 @@ more), as the paper asks. The alphas:
 - com: the distance between the support polygon's centre and the CoM's ground
   projection, cm, every step.
 
-Shaping (ours, off in the paper's defaults): ``clearance_per_m`` > 0 adds a potential-based
-term (Ng, Harada and Russell, 1999), ``phi' - phi`` per step with ``phi`` =
-``clearance_per_m`` x the clearance (m, clipped to +-``clearance_cap_m``) by which the
-sphere's free flight would pass the body held in its current pose, 0 with no sphere. Over an
-episode it sums to zero (no sphere at its start or end), so it changes no outcome's worth;
-it pays each step for moving out of the path, which a policy finds late or never from the
-end-of-episode dodge reward alone. ``neutral_per_rad`` > 0 charges, each step with no
+Ours, off in the paper's defaults: ``neutral_per_rad`` > 0 charges, each step with no
 sphere in flight, that much per radian of the joint farthest from the neutral pose: the
 paper's Equation 1 is nearly flat near rest (0.0100 at 0 deg+, 0.0103 at 3 deg), so nothing
 else brings the body back between throws.
@@ -40,15 +34,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.geometry import GRAVITY, PartShapes, SupportPolygon, part_distances
+from sim.geometry import SupportPolygon
 from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
-SHAPING_TERMS = ("clearance", "neutral")
+OUR_TERMS = ("neutral",)  # beyond the paper, off by default
 TERMINAL_TERMS = ("hit", "fall", "dodge")
-REWARD_TERMS = STEP_TERMS + SHAPING_TERMS + TERMINAL_TERMS
-CLEARANCE_WINDOW_S = 0.12
-CLEARANCE_POINTS = 24
+REWARD_TERMS = STEP_TERMS + OUR_TERMS + TERMINAL_TERMS
 
 
 @dataclass(frozen=True)
@@ -56,9 +48,8 @@ class RewardConfig:
     """Reward weights; the defaults are the paper's.
 
     ``*_scale`` multiply each alpha (crouch 3, torso 1, neck 0.5, com 1 per cm);
-    ``step_weight`` multiplies every step reward (1 in the paper); ``clearance_per_m``
-    (1/m, 0: off) and ``clearance_cap_m`` (m) set the clearance shaping, ``neutral_per_rad``
-    (1/rad, 0: off) the return to neutral (module docstring).
+    ``step_weight`` multiplies every step reward (1 in the paper); ``neutral_per_rad``
+    (1/rad, 0: off) sets the return to neutral (module docstring).
     """
 
     crouch_scale: float = 3.0
@@ -69,8 +60,6 @@ class RewardConfig:
     hit_per_rank: float = 1.0
     fall: float = -5.0
     dodge: float = 5.0
-    clearance_per_m: float = 0.0
-    clearance_cap_m: float = 0.1
     neutral_per_rad: float = 0.0
 
 
@@ -117,32 +106,6 @@ def step_rewards(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
     """Return each step reward term (...,) by Equation 1."""
     return {name: config.step_weight * equation1(alpha)
             for name, alpha in step_alphas(pose, bodies, polygon, config).items()}
-
-
-def flight_clearance(centers: np.ndarray, rotations: np.ndarray, position: np.ndarray,
-                     velocity: np.ndarray, radius: np.ndarray, time_to_pass: np.ndarray,
-                     shapes: PartShapes, window_s: float = CLEARANCE_WINDOW_S,
-                     n_points: int = CLEARANCE_POINTS) -> np.ndarray:
-    """Return (k,) m: how far the sphere's free flight passes from the body held still.
-
-    ``centers`` (k, n_parts, 3) m and ``rotations`` (k, n_parts, 3, 3): the body's parts
-    now (``BodyPose.part_centers``, ``part_rotations``); ``position``, ``velocity`` (k, 3)
-    m, m/s; ``radius`` (k,) m; ``time_to_pass`` (k,) s (the observation's). The path is
-    sampled ``n_points`` times over ``window_s`` either side of the pass (6 cm apart at
-    6 m/s); negative: the sphere would hit.
-    """
-    start = np.maximum(time_to_pass - window_s, 0.0)
-    t = start[:, None] + 2 * window_s * np.linspace(0.0, 1.0, n_points)[None, :]
-    points = position[:, None, :] + velocity[:, None, :] * t[..., None] \
-        + 0.5 * GRAVITY * (t**2)[..., None]
-    d = part_distances(points, centers, rotations, shapes)
-    return d.min(axis=(1, 2)) - radius
-
-
-def clearance_potential(clearance: np.ndarray, config: RewardConfig) -> np.ndarray:
-    """Return the shaping potential (...,) for predicted clearances (...,) m."""
-    cap = config.clearance_cap_m
-    return config.clearance_per_m * np.clip(clearance, -cap, cap)
 
 
 def neutral_reward(q: np.ndarray, neutral_q: np.ndarray, in_flight: np.ndarray,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium
 import numpy as np
 import pytest
@@ -123,3 +125,28 @@ def test_bad_task_config_names_file_and_field(tmp_path) -> None:
     path.write_text(yaml.safe_dump(raw))
     with pytest.raises(ConfigError, match=r"rewards\.dodge_bonus: unknown field"):
         load_config(path)
+
+
+def test_a_pose_taken_before_the_launch_does_not_dodge() -> None:
+    # Lean fully to one side long before the throw, then hold still: the throw aims at its
+    # part where the part is at the launch, so the leaning body is hit as the still one.
+    from sim.config import load_config
+    from sim.dodge import HIT, DodgeTask
+    from sim.twin import Twin
+
+    twin = Twin("rig")
+    config = load_config("rig")
+    config = dataclasses.replace(config, episode=dataclasses.replace(
+        config.episode, launch_delay_s=(0.6, 0.6)))
+    sampler = DodgeTask(twin, config, 1).sampler
+    throws = [t for t in sampler.sample_many(np.random.default_rng(5), 64) if t.target == "head"]
+    task = DodgeTask(twin, config, len(throws))
+    task.reset(np.arange(len(throws)), throws)
+    lean = np.zeros((len(throws), 7))
+    lean[:, 3] = 1.0  # waist roll to its limit
+    outcome = np.zeros(len(throws), dtype=int)
+    for _ in range(task.max_steps):
+        result = task.step(lean)
+        outcome = np.where(outcome == 0, result.outcome, outcome)
+    assert len(throws) >= 10
+    assert np.mean(outcome == HIT) >= 0.9
