@@ -1,5 +1,5 @@
 # PPO settings for `hil train --description human` (meanings: sim/train.py, TrainConfig).
-steps: 4000000
+steps: 6000000
 n_envs: 256
 nthread: 2
 torch_threads: 2
@@ -10,7 +10,7 @@ learning_rate: 3.0e-4
 gamma: 0.99
 gae_lambda: 0.95
 clip_range: 0.2
-ent_coef: 0.0
+ent_coef: 0.01
 vf_coef: 0.5
 max_grad_norm: 0.5
 net_arch: [128, 128]
