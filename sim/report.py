@@ -30,11 +30,22 @@ OUTCOME_COLOURS = {"dodged": "#2e7d32", "hit": "#c62828", "fell": "#6a1b9a", "ti
 FRAME_SIZE = (240, 200)  # width, height of one contact-sheet frame, px
 
 
+class RenderingError(RuntimeError):
+    """MuJoCo cannot render offscreen here; the message says how to make it."""
+
+
 class FrameGrabber:
     """Renders the pose of chosen simulations at launch and at closest approach."""
 
     def __init__(self, twin: Twin, simulations: set[int]) -> None:
-        os.environ.setdefault("MUJOCO_GL", "egl")
+        try:  # fail before any throw runs, not after minutes of evaluation
+            mujoco.Renderer(twin.model, FRAME_SIZE[1], FRAME_SIZE[0]).close()
+        except mujoco.FatalError as exc:
+            backend = os.environ.get("MUJOCO_GL", "glfw (unset)")
+            raise RenderingError(
+                f"the report's contact sheet cannot be rendered with MUJOCO_GL={backend} "
+                f"({exc}); run with MUJOCO_GL=egl (Mesa's EGL) or MUJOCO_GL=osmesa (apt-get "
+                "install libosmesa6), or leave out --report") from None
         self.twin = twin
         self.simulations = simulations
         self.frames: dict[tuple[int, str], np.ndarray] = {}

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -82,3 +86,27 @@ def test_report_folder_has_summary_plots_and_contact_sheet(tmp_path) -> None:
     text = (report / "summary.md").read_text()
     assert "| 17 | left_thigh | left |" in text and "## Motion variety" in text
     assert (report / "contact_sheet.png").stat().st_size > 50_000  # 34 rendered frames
+
+
+def _eval_in_fresh_process(tmp_path, gl: str | None) -> subprocess.CompletedProcess[str]:
+    """Run ``hil eval --report`` in a process without a display, MUJOCO_GL as given."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("MUJOCO_GL", "DISPLAY", "WAYLAND_DISPLAY")}
+    if gl is not None:
+        env["MUJOCO_GL"] = gl
+    code = ("import sys; from hil.cli import main; sys.exit(main(['eval', '--policy', 'still', "
+            f"'--scenarios', 'paper17', '--report', {str(tmp_path / 'report')!r}]))")
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_report_renders_without_a_display_or_mujoco_gl(tmp_path) -> None:
+    done = _eval_in_fresh_process(tmp_path, None)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "report" / "contact_sheet.png").exists()
+
+
+def test_report_names_the_fix_when_rendering_is_impossible(tmp_path) -> None:
+    done = _eval_in_fresh_process(tmp_path, "glfw")  # GLFW needs a display
+    assert done.returncode != 0
+    assert "run with MUJOCO_GL=egl" in done.stderr and "Traceback" not in done.stderr

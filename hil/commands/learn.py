@@ -131,6 +131,7 @@ def _eval(args: argparse.Namespace) -> int:
     import json
 
     from sim.evaluation_run import EvalRequest, evaluate
+    from sim.report import RenderingError
 
     request = EvalRequest(description=args.description, policies=tuple(args.policy),
                           scenarios=args.scenarios == "paper17" or not (args.throws or args.random),
@@ -138,7 +139,8 @@ def _eval(args: argparse.Namespace) -> int:
                           report=args.report, nthread=args.nthread)
     try:
         outcome = evaluate(request)
-    except (DescriptionError, ConfigError, FileNotFoundError, ValueError) as exc:
+    except (DescriptionError, ConfigError, FileNotFoundError, ValueError,
+            RenderingError) as exc:
         raise CommandError(str(exc)) from None
     print(outcome.table)
     if args.json:
