@@ -5,7 +5,8 @@ Each tick, in training's order and with training's own functions:
 1. kinematics: the measured joint angles through the twin's model (``Twin.pose``);
 2. observation: ``sim.observation.observe`` on the measured positions and velocities and
    the estimated sphere (``SphereState(visible=False)`` when there is none);
-3. inference: the ONNX policy (or a baseline) gives the action (7,) and joint targets;
+3. inference: the ONNX policy (or a baseline) gives the action (7,) and joint targets,
+   replaced by the neutral pose while no sphere is seen (``ActionMap.hold_neutral``);
 4. the servo-profile rate limit (``ActionMap.step_setpoints``) from the last command sent
    toward the targets, with the crouch kept coordinated: what the policy saw in training.
 
@@ -22,17 +23,20 @@ import numpy as np
 
 from hil.backend import JointState
 from hil.estimator import SphereEstimate
-from sim.observation import SphereState, observe, sphere_clearance
+from sim.observation import OBSERVATION_NAMES, SphereState, observe, sphere_clearance
 from sim.policy import OnnxPolicy, Policy
 from sim.twin import BodyPose, Twin
+
+_VISIBLE = OBSERVATION_NAMES.index("sphere_visible")
 
 
 @dataclass(frozen=True, eq=False)
 class Decision:
     """One tick's policy output.
 
-    ``obs`` (N_OBS,) float32; ``action`` (7,); ``targets`` (n,) rad the policy's joint
-    targets; ``desired`` (n,) rad after the rate limit; ``pose`` the measured body pose.
+    ``obs`` (N_OBS,) float32; ``action`` (7,) the policy's; ``targets`` (n,) rad its joint
+    targets (neutral with no sphere seen); ``desired`` (n,) rad after the rate limit;
+    ``pose`` the measured body pose.
     """
 
     obs: np.ndarray
@@ -98,5 +102,9 @@ class PolicyRunner:
         """Return the tick's decision from the last command sent (n,) rad over ``dt`` s."""
         obs, pose = self.observe(state, estimate)
         action, targets = self.infer(obs)
+        # As in training: with no sphere seen the body holds neutral, whatever the policy
+        # says; but a policy emitting NaN/inf is held and stops the run, sphere or not.
+        if np.isfinite(action).all() and np.isfinite(targets).all():
+            targets = self.twin.actions.hold_neutral(targets, obs[_VISIBLE] > 0.5)
         desired = self.twin.actions.step_setpoints(last_command, targets, dt)
         return Decision(obs, action, targets, desired, pose)

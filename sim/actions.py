@@ -16,6 +16,12 @@ index  name          joint targets
 The paper's spherical waist and neck take an axis and an angle; the rig realises each with
 three servos (yaw, pitch, roll), so three angles replace the axis-angle pair here.
 
+While no sphere is seen the body holds the neutral pose whatever the policy says
+(``hold_neutral``): in training, in evaluation and on the rig. A policy is a dodge
+controller; trained policies otherwise waited in a turned "ready" pose before the throw and
+stayed leaned after it (a return-to-neutral reward of 0.1/rad did not bring them back
+within 20 deg in 6M steps).
+
 ``step_setpoints`` moves servo setpoints toward targets at each joint's speed limit and
 keeps the crouch coordinated: all leg joints are slowed by the same factor, so the legs
 stay in the straight-down crouch even when one joint limits the speed.
@@ -75,6 +81,11 @@ class ActionMap:
         """Return the crouch (...,) in [0, 1] of joint positions q (..., n): a projection."""
         pose = self.crouch_pose
         return np.clip((q @ pose) / (pose @ pose), 0.0, 1.0)
+
+    def hold_neutral(self, targets: np.ndarray, sphere_seen: np.ndarray) -> np.ndarray:
+        """Return ``targets`` (..., n) rad, the neutral pose (0) where ``sphere_seen`` (...,)
+        is False."""
+        return np.where(np.asarray(sphere_seen, dtype=bool)[..., None], targets, 0.0)
 
     def step_setpoints(self, setpoint: np.ndarray, target: np.ndarray, dt: float) -> np.ndarray:
         """Return setpoints (..., n) rad moved toward ``target`` within max speed × dt.

@@ -5,16 +5,14 @@ SB3 vector env a batch of many, so their semantics cannot drift. Each simulation
 throws from its own random generator, so simulation i of a batch seeded s replays the
 single env seeded s + i exactly.
 
-An episode: the rig stands at neutral; after a random launch delay the sphere is thrown
-(a sampled throw, or one given) at its target part where that part is at the launch: a
-throw aimed at the still body moves with the part, as a thrower aims at the body he sees,
-so a pose taken before the launch gains nothing (policies learned to wait in a turned
-"ready" pose otherwise); every control step the policy's action becomes joint
-targets, the servo setpoints move toward them within the speed limits and the physics
-advances. The episode ends when the sphere hits a part (terminal hit reward), when the
-CoM leaves the support polygon (fall), or ``settle_s`` after the sphere passed untouched
-(dodge reward at the pass; the sphere is then gone, so the policy learns to return to
-neutral); it is truncated at the time limit.
+An episode: the rig stands at neutral; after the launch delay the sphere is thrown (a
+sampled throw, or one given); every control step with the sphere in flight the policy's
+action becomes joint targets (the neutral pose otherwise: ``ActionMap.hold_neutral``), the
+servo setpoints move toward them within the speed limits and the physics advances. The
+episode ends when the sphere hits a part (terminal hit reward), when the CoM leaves the
+support polygon (fall), or ``settle_s`` after the sphere passed untouched (dodge reward at
+the pass; the sphere is then gone and the body goes back to neutral, which measures how
+long that takes); it is truncated at the time limit.
 """
 
 from __future__ import annotations
@@ -32,7 +30,6 @@ from sim.rewards import (
     REWARD_TERMS,
     RewardBodies,
     hit_reward,
-    neutral_reward,
     step_rewards,
 )
 from sim.throws import Throw, ThrowSampler
@@ -104,7 +101,6 @@ class DodgeTask:
         self.launch_step = np.zeros(n, dtype=int)
         self.settle_left = np.full(n, -1)
         self.launched = np.zeros(n, dtype=bool)
-        self.target_part = np.full(n, -1)  # the throw's aimed part (-1: none named)
         self.throw_pos = np.zeros((n, 3))
         self.throw_vel = np.zeros((n, 3))
         self.radius = np.full(n, config.throws.radius_m[0])
@@ -142,8 +138,6 @@ class DodgeTask:
             self.throws[i] = throw
             self.launch_step[i] = round(rng.uniform(*ep.launch_delay_s) / self.dt)
             self.throw_pos[i] = throw.position
-            self.target_part[i] = (self.twin.part_index(throw.target) if throw.target
-                                   else -1)
             self.throw_vel[i] = throw.velocity
             self.radius[i] = throw.radius
             self.geom_size[i, self.twin.ball_geom, 0] = throw.radius
@@ -167,15 +161,6 @@ class DodgeTask:
         self.qpos[ids, qa:qa + 3] = self.twin.parking
         self.qpos[ids, qa + 3:qa + 7] = (1, 0, 0, 0)
         self.qvel[ids, da:da + 6] = 0
-
-    def _aim_at_launch(self, ids: np.ndarray) -> None:
-        """Move the throws of simulations ``ids`` with their target parts' displacement
-        from the still pose (throws without a named target fly as given)."""
-        ids = ids[self.target_part[ids] >= 0]
-        if len(ids):
-            part = self.target_part[ids]
-            now = self.geom_xpos[ids, self.twin.part_geoms[part]]
-            self.throw_pos[ids] += now - self.twin.still_pose.part_centers[part]
 
     def _flying(self) -> np.ndarray:
         """Return (n,) bool: the sphere is in the air (launched, not yet past)."""
@@ -206,7 +191,7 @@ class DodgeTask:
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every simulation one control step under ``action`` (n, 7)."""
         twin, n = self.twin, self.n
-        targets = twin.actions.targets(action)
+        targets = twin.actions.hold_neutral(twin.actions.targets(action), self._flying())
         setpoint = twin.actions.step_setpoints(self.act, targets, self.dt)
         self.ctrl[:] = (setpoint - self.act) / self.dt
 
@@ -214,7 +199,6 @@ class DodgeTask:
         self.launched |= launch
         qa, da = twin.ball_qpos, twin.ball_dof
         if launch.any():
-            self._aim_at_launch(np.nonzero(launch)[0])
             self.qpos[launch, qa:qa + 3] = self.throw_pos[launch]
             self.qvel[launch, da:da + 3] = self.throw_vel[launch]
         flying = self._flying()
@@ -265,9 +249,6 @@ class DodgeTask:
         fell = (com_margin < 0) & ~hit
 
         terms = step_rewards(pose, self.bodies, twin.polygon, self.config.rewards)
-        in_flight = flying & ~hit & ~passed & ~fell
-        terms["neutral"] = neutral_reward(self.qpos[:, twin.joint_qpos], twin.still_q,
-                                          in_flight, self.config.rewards)
         rank = np.where(hit, twin.shapes.vulnerability[np.maximum(hit_part, 0)], 0)
         terms["hit"] = np.where(hit, hit_reward(rank, self.max_rank, self.config.rewards), 0.0)
         terms["fall"] = np.where(fell, self.config.rewards.fall, 0.0)

@@ -16,11 +16,6 @@ more), as the paper asks. The alphas:
 - com: the distance between the support polygon's centre and the CoM's ground
   projection, cm, every step.
 
-Ours, off in the paper's defaults: ``neutral_per_rad`` > 0 charges, each step with no
-sphere in flight, that much per radian of the joint farthest from the neutral pose: the
-paper's Equation 1 is nearly flat near rest (0.0100 at 0 deg+, 0.0103 at 3 deg), so nothing
-else brings the body back between throws.
-
 Terminal rewards: a hit costs ``hit_per_rank * (max_rank + 1 - rank)`` (the head, rank 1,
 costs most); the CoM leaving the support polygon gives -5 and ends the episode; a sphere
 that passes untouched gives +5 and ends it. The paper gives the hit no scale; ours (1 per
@@ -38,9 +33,8 @@ from sim.geometry import SupportPolygon
 from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
-OUR_TERMS = ("neutral",)  # beyond the paper, off by default
 TERMINAL_TERMS = ("hit", "fall", "dodge")
-REWARD_TERMS = STEP_TERMS + OUR_TERMS + TERMINAL_TERMS
+REWARD_TERMS = STEP_TERMS + TERMINAL_TERMS
 
 
 @dataclass(frozen=True)
@@ -48,8 +42,7 @@ class RewardConfig:
     """Reward weights; the defaults are the paper's.
 
     ``*_scale`` multiply each alpha (crouch 3, torso 1, neck 0.5, com 1 per cm);
-    ``step_weight`` multiplies every step reward (1 in the paper); ``neutral_per_rad``
-    (1/rad, 0: off) sets the return to neutral (module docstring).
+    ``step_weight`` multiplies every step reward (1 in the paper).
     """
 
     crouch_scale: float = 3.0
@@ -60,7 +53,6 @@ class RewardConfig:
     hit_per_rank: float = 1.0
     fall: float = -5.0
     dodge: float = 5.0
-    neutral_per_rad: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -106,17 +98,6 @@ def step_rewards(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
     """Return each step reward term (...,) by Equation 1."""
     return {name: config.step_weight * equation1(alpha)
             for name, alpha in step_alphas(pose, bodies, polygon, config).items()}
-
-
-def neutral_reward(q: np.ndarray, neutral_q: np.ndarray, in_flight: np.ndarray,
-                   config: RewardConfig) -> np.ndarray:
-    """Return the return-to-neutral reward (k,) for joint angles ``q`` (k, n) rad.
-
-    ``neutral_q`` (n,) rad the neutral pose; ``in_flight`` (k,) bool: a sphere is coming,
-    when the term is zero.
-    """
-    away = np.abs(q - neutral_q).max(axis=-1)
-    return np.where(in_flight, 0.0, -config.neutral_per_rad * away)
 
 
 def hit_reward(rank: np.ndarray, max_rank: int, config: RewardConfig) -> np.ndarray:

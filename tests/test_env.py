@@ -127,26 +127,31 @@ def test_bad_task_config_names_file_and_field(tmp_path) -> None:
         load_config(path)
 
 
-def test_a_pose_taken_before_the_launch_does_not_dodge() -> None:
-    # Lean fully to one side long before the throw, then hold still: the throw aims at its
-    # part where the part is at the launch, so the leaning body is hit as the still one.
+def test_body_holds_neutral_while_no_sphere_flies() -> None:
+    # A policy that leans fully all the time moves only while the sphere is in flight: the
+    # body is at neutral until the launch and goes back once the sphere has passed.
     from sim.config import load_config
-    from sim.dodge import HIT, DodgeTask
+    from sim.dodge import DODGED, DodgeTask
     from sim.twin import Twin
 
     twin = Twin("rig")
     config = load_config("rig")
     config = dataclasses.replace(config, episode=dataclasses.replace(
-        config.episode, launch_delay_s=(0.6, 0.6)))
-    sampler = DodgeTask(twin, config, 1).sampler
-    throws = [t for t in sampler.sample_many(np.random.default_rng(5), 64) if t.target == "head"]
-    task = DodgeTask(twin, config, len(throws))
-    task.reset(np.arange(len(throws)), throws)
-    lean = np.zeros((len(throws), 7))
+        config.episode, launch_delay_s=(0.3, 0.3), settle_s=1.5, time_limit_s=4.0))
+    task = DodgeTask(twin, config, 1)
+    task.reset(np.arange(1), [Throw((0.0, 3.0, 0.7), (0.0, -5.0, 1.5), 0.05)])
+    lean = np.zeros((1, 7))
     lean[:, 3] = 1.0  # waist roll to its limit
-    outcome = np.zeros(len(throws), dtype=int)
+    roll = twin.desc.joint_names.index("waist_roll")
+    angles, flying = [], []
     for _ in range(task.max_steps):
+        flying.append(bool(task._flying()[0]))
         result = task.step(lean)
-        outcome = np.where(outcome == 0, result.outcome, outcome)
-    assert len(throws) >= 10
-    assert np.mean(outcome == HIT) >= 0.9
+        angles.append(float(task.qpos[0, twin.joint_qpos[roll]]))
+        if result.terminated[0] or result.truncated[0]:
+            break
+    angles_arr, flying_arr = np.array(angles), np.array(flying)
+    assert result.outcome[0] == DODGED
+    assert np.abs(angles_arr[:14]).max() < 0.01           # before the launch (15 steps)
+    assert angles_arr[flying_arr].max() > 0.5              # leaning while it flies
+    assert abs(angles_arr[-1] - twin.still_q[roll]) < 0.01  # back after the pass

@@ -15,7 +15,6 @@ from sim.rewards import (
     RewardConfig,
     equation1,
     hit_reward,
-    neutral_reward,
     step_alphas,
 )
 from sim.twin import Twin
@@ -69,11 +68,3 @@ def test_reward_is_the_sum_of_its_terms_every_step() -> None:
                 info["reward_fall"] != 0)
             env.reset()
     assert seen_terminal
-
-
-def test_neutral_term_charges_the_farthest_joint_only_with_no_sphere_in_flight() -> None:
-    config = RewardConfig(neutral_per_rad=0.5)
-    neutral = np.array([0.0, 0.1, 0.0])
-    q = np.array([[0.2, 0.1, -0.3], [0.2, 0.1, -0.3], [0.0, 0.1, 0.0]])
-    reward = neutral_reward(q, neutral, np.array([False, True, False]), config)
-    np.testing.assert_allclose(reward, [-0.15, 0.0, 0.0])

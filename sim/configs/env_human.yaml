@@ -19,9 +19,8 @@ rewards:                        # the paper's (sim/rewards.py)
   hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall (-5), so falling never pays
   fall: -5.0
   dodge: 5.0
-  neutral_per_rad: 0.1  # ours, as the rig's (env_rig.yaml)
 episode:
-  launch_delay_s: [0.0, 0.0]    # thrown at once, as the rig's (env_rig.yaml)
+  launch_delay_s: [0.0, 0.0]    # thrown at once: the body holds neutral until it flies anyway
   settle_s: 0.5                 # after a dodge, keep going this long with no sphere
   time_limit_s: 2.5
   pass_clearance_m: 0.4         # a receding sphere this far from every part has passed

@@ -19,13 +19,8 @@ rewards:                        # the paper's (sim/rewards.py)
   hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall (-5), so falling never pays
   fall: -5.0
   dodge: 5.0
-  # Ours (docs/training.md): per radian of the joint farthest from neutral, each step with
-  # no sphere in flight, so the body comes back between throws.
-  neutral_per_rad: 0.1
 episode:
-  # The sphere is thrown at once: with a random wait before it, policies learned to start
-  # moving while no sphere was seen (a moving part carries on past where it was aimed).
-  launch_delay_s: [0.0, 0.0]
+  launch_delay_s: [0.0, 0.0]    # thrown at once: the body holds neutral until it flies anyway
   settle_s: 0.5                 # after a dodge, keep going this long with no sphere
   time_limit_s: 2.5
   pass_clearance_m: 0.25        # a receding sphere this far from every part has passed
