@@ -247,7 +247,8 @@ def guarded(
     (pass a no-op to run them as fast as possible). Connects, reads, refuses to enable a
     rig outside its limits (StartPoseError naming the joint, nothing enabled), enables,
     commands the present pose projected into the limits, and yields. While it runs in the
-    main thread, SIGTERM raises Terminated there; the previous handler is restored after.
+    main thread, SIGTERM raises Terminated there and SIGINT KeyboardInterrupt (even where
+    the process inherited it ignored); the previous handlers are restored after.
     The shutdown never hides the exception that ended the run (its own failures are added
     as notes); after a normal run a failed shutdown raises ShutdownError.
     """
@@ -259,6 +260,10 @@ def guarded(
     rig = GuardedBackend(backend, limits, dt, sleep)
     in_main = threading.current_thread() is threading.main_thread()
     previous_handler = signal.signal(signal.SIGTERM, _raise_terminated) if in_main else None
+    # SIGINT too, even where it was inherited ignored (a run started in the background):
+    # an interrupt always stops the rig safely.
+    previous_interrupt = (signal.signal(signal.SIGINT, signal.default_int_handler)
+                          if in_main else None)
     if not in_main:
         log.warning("guarded() outside the main thread: SIGTERM will not stop this run "
                     "in the safe state; run the control loop in the main thread")
@@ -285,6 +290,7 @@ def guarded(
         if in_main:
             # None: the old handler was not set from Python; the default is the best guess.
             signal.signal(signal.SIGTERM, previous_handler or signal.SIG_DFL)
+            signal.signal(signal.SIGINT, previous_interrupt or signal.default_int_handler)
         if cause is not None:
             for error in report.errors:
                 cause.add_note(f"during the safe-state shutdown: {error}")

@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -220,6 +222,10 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
         start = 0
     callbacks, metrics = _callbacks(config.steps, out, config, start)
     interrupted = False
+    # Ctrl-C (SIGINT) checkpoints even where it was inherited ignored (a background run).
+    in_main = threading.current_thread() is threading.main_thread()
+    previous_interrupt = (signal.signal(signal.SIGINT, signal.default_int_handler)
+                          if in_main else None)
     t0 = time.perf_counter()
     try:
         model.learn(total_timesteps=max(0, config.steps - start), callback=callbacks,
@@ -228,6 +234,9 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
         interrupted = True
         metrics.bar.close()
         save_run(model, out / "checkpoints" / f"step_{model.num_timesteps}_interrupted")
+    finally:
+        if in_main:
+            signal.signal(signal.SIGINT, previous_interrupt or signal.default_int_handler)
     wall = time.perf_counter() - t0
     save_run(model, out)
     summary = {
