@@ -101,12 +101,15 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "hil.cli", "train", "--steps", "5000000", "--n-envs", "16",
            "--n-steps", "64", "--batch-size", "512", "--n-epochs", "1", "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    deadline = time.monotonic() + 120
-    while not list((out / "tb").glob("*/events.*")) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    time.sleep(3)  # let it train a little
-    proc.send_signal(signal.SIGINT)
-    output, _ = proc.communicate(timeout=120)
+    try:
+        deadline = time.monotonic() + 120
+        while not list((out / "tb").glob("*/events.*")) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        time.sleep(3)  # let it train a little
+        proc.send_signal(signal.SIGINT)
+        output, _ = proc.communicate(timeout=120)
+    finally:
+        proc.kill()  # a failed test leaves no 5M-step run behind (a no-op once it exited)
     assert proc.returncode == 130, output
     assert "interrupted, checkpoint saved" in output
     assert list((out / "checkpoints").glob("step_*_interrupted/model.zip"))
