@@ -10,13 +10,7 @@ import pytest
 from sim.config import load_config
 from sim.dodge import DodgeTask
 from sim.env import DodgeEnv
-from sim.rewards import (
-    REWARD_TERMS,
-    RewardConfig,
-    equation1,
-    hit_reward,
-    step_alphas,
-)
+from sim.rewards import REWARD_TERMS, RewardConfig, equation1, hit_reward, step_alphas
 from sim.twin import Twin
 
 
