@@ -31,8 +31,6 @@ from sim.config import CONFIG_DIR, ConfigError
 from sim.dodge import OUTCOMES
 
 MODEL_FILE, NORMALIZE_FILE, SUMMARY_FILE = "model.zip", "vecnormalize.pkl", "summary.json"
-ACTIVATIONS = ("tanh", "relu")
-"""Hidden-layer activations ``activation`` may name (torch.nn.Tanh, torch.nn.ReLU)."""
 
 
 @dataclass(frozen=True)
@@ -54,7 +52,6 @@ class TrainConfig:
     vf_coef: float = 0.5                # value loss weight
     max_grad_norm: float = 0.5          # gradient clip
     net_arch: tuple[int, ...] = (128, 128)  # hidden layers of policy and value networks
-    activation: str = "tanh"            # hidden-layer activation: tanh or relu
     log_std_init: float = -1.0         # initial log std of the Gaussian policy
     norm_reward: bool = True            # scale rewards by a running return std
     checkpoint_every: int = 500_000     # steps between checkpoints
@@ -92,9 +89,6 @@ class TrainConfig:
             except (TypeError, ValueError):
                 raise ConfigError(f"{where}: {key}: expected {type(default).__name__}, "
                                   f"got {value!r}") from None
-            if key == "activation" and values[key] not in ACTIVATIONS:
-                raise ConfigError(f"{where}: activation: {value!r} is not one of "
-                                  f"{', '.join(ACTIVATIONS)}")
         return dataclasses.replace(self, **values)
 
 
@@ -222,8 +216,6 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
             ent_coef=config.ent_coef, vf_coef=config.vf_coef,
             max_grad_norm=config.max_grad_norm, seed=seed, device="cpu",
             policy_kwargs={"net_arch": list(config.net_arch),
-                           "activation_fn": {"tanh": torch.nn.Tanh,
-                                             "relu": torch.nn.ReLU}[config.activation],
                            "log_std_init": config.log_std_init},
             tensorboard_log=str(out / "tb"), verbose=0,
         )

@@ -89,23 +89,6 @@ def test_bad_override_is_named() -> None:
         TrainConfig().replace({"n_envs": "many"})
     with pytest.raises(ValueError, match="learning_rat: unknown setting"):
         TrainConfig().replace({"learning_rat": 1e-3})
-    with pytest.raises(ValueError, match="activation: 'sigmoid' is not one of tanh, relu"):
-        TrainConfig().replace({"activation": "sigmoid"})
-
-
-def test_relu_policy_trains_and_exports_with_parity(tmp_path: Path) -> None:
-    import torch
-    from stable_baselines3 import PPO
-
-    config = TrainConfig.load("rig").replace({**SMALL, "steps": 2048, "activation": "relu"})
-    train("rig", config, seed=4, out=tmp_path, command="test")
-    model = PPO.load(tmp_path / "model.zip", device="cpu")
-    layers = list(model.policy.mlp_extractor.policy_net)
-    assert any(isinstance(m, torch.nn.ReLU) for m in layers)
-    assert not any(isinstance(m, torch.nn.Tanh) for m in layers)
-    out = tmp_path / "rig.onnx"
-    assert main(["export", "--run", str(tmp_path), "--out", str(out)]) == 0
-    assert parity(tmp_path, out, load_description("rig"), n=3000, seed=2) <= 1e-5
 
 
 def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path: Path) -> None:

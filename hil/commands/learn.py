@@ -12,7 +12,7 @@ from typing import Any
 from hil.commands import CommandError
 from sim.config import ConfigError
 from sim.description import BUILTIN_DESCRIPTIONS, DescriptionError
-from sim.train import ACTIVATIONS, TrainConfig
+from sim.train import TrainConfig
 
 
 def register(subparsers: Any) -> None:
@@ -30,8 +30,6 @@ def register(subparsers: Any) -> None:
         flag = "--" + field.name.replace("_", "-")
         if field.name == "net_arch":
             p.add_argument(flag, type=int, nargs="+", default=None, help="hidden layer sizes")
-        elif field.name == "activation":
-            p.add_argument(flag, choices=ACTIVATIONS, default=None)
         elif field.type in ("bool", bool):
             p.add_argument(flag, type=_bool, default=None, metavar="true|false")
         else:
