@@ -172,7 +172,7 @@ def run_loop(rig: GuardedBackend, runner: PolicyRunner, feed: TrackerFeed,
         samples = feed.poll(now)
         estimator.add(samples)
         estimate = estimator.estimate(now)
-        decision = runner.decide(state, estimate, limiter.command, period)
+        decision = runner.decide(state, estimate, limiter.command, limiter.velocity, period)
         t2 = time.perf_counter()
         command, report = rig.command(decision.desired, state.positions)
         t3 = time.perf_counter()

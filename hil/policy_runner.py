@@ -7,8 +7,9 @@ Each tick, in training's order and with training's own functions:
    the estimated sphere (``SphereState(visible=False)`` when there is none);
 3. inference: the ONNX policy (or a baseline) gives the action (7,) and joint targets,
    replaced by the neutral pose while no sphere is seen (``ActionMap.hold_neutral``);
-4. the servo-profile rate limit (``ActionMap.step_setpoints``) from the last command sent
-   toward the targets, with the crouch kept coordinated: what the policy saw in training.
+4. the servo profile (``ActionMap.step_setpoints``: speed and acceleration limits) from the
+   last command sent and its velocity toward the targets, with the crouch kept
+   coordinated: what the policy saw in training.
 
 The result goes to the safety limiter next (``GuardedBackend.command``). A policy that
 emits NaN/inf gives non-finite targets and a non-finite desired pose, which the limiter
@@ -98,13 +99,14 @@ class PolicyRunner:
         return action, self.twin.actions.targets(action)
 
     def decide(self, state: JointState, estimate: SphereEstimate | None,
-               last_command: np.ndarray, dt: float) -> Decision:
-        """Return the tick's decision from the last command sent (n,) rad over ``dt`` s."""
+               last_command: np.ndarray, last_velocity: np.ndarray, dt: float) -> Decision:
+        """Return the tick's decision over ``dt`` s from the last command sent (n,) rad and
+        its velocity (n,) rad/s."""
         obs, pose = self.observe(state, estimate)
         action, targets = self.infer(obs)
         # As in training: with no sphere seen the body holds neutral, whatever the policy
         # says; but a policy emitting NaN/inf is held and stops the run, sphere or not.
         if np.isfinite(action).all() and np.isfinite(targets).all():
             targets = self.twin.actions.hold_neutral(targets, obs[_VISIBLE] > 0.5)
-        desired = self.twin.actions.step_setpoints(last_command, targets, dt)
+        desired, _ = self.twin.actions.step_setpoints(last_command, last_velocity, targets, dt)
         return Decision(obs, action, targets, desired, pose)

@@ -22,9 +22,12 @@ controller; trained policies otherwise waited in a turned "ready" pose before th
 stayed leaned after it (a return-to-neutral reward of 0.1/rad did not bring them back
 within 20 deg in 6M steps).
 
-``step_setpoints`` moves servo setpoints toward targets at each joint's speed limit and
-keeps the crouch coordinated: all leg joints are slowed by the same factor, so the legs
-stay in the straight-down crouch even when one joint limits the speed.
+``step_setpoints`` moves servo setpoints toward targets as the servos' own profile
+generator does (Profile Velocity and Profile Acceleration): each setpoint accelerates at
+most at its joint's acceleration limit, cruises at most at its speed limit and brakes so as
+to stop on the target, re-planned every step as targets change. It keeps the crouch
+coordinated: the leg joints share the slowest one's pace, so the legs stay in the
+straight-down crouch even when one joint limits the speed.
 """
 
 from __future__ import annotations
@@ -44,7 +47,8 @@ class ActionMap:
     """Maps actions (..., 7) to joint targets (..., n_joints) rad for one description.
 
     ``crouch_pose`` (n,) rad; ``upper_index`` (6,) canonical indices of the waist and neck
-    joints; ``lower``/``upper`` (n,) rad joint limits; ``max_speed`` (n,) rad/s.
+    joints; ``lower``/``upper`` (n,) rad joint limits; ``max_speed`` (n,) rad/s;
+    ``max_acceleration`` (n,) rad/s² (inf: unlimited).
     """
 
     crouch_pose: np.ndarray
@@ -53,6 +57,7 @@ class ActionMap:
     lower: np.ndarray
     upper: np.ndarray
     max_speed: np.ndarray
+    max_acceleration: np.ndarray
 
     @classmethod
     def from_description(cls, desc: Description) -> ActionMap:
@@ -61,6 +66,7 @@ class ActionMap:
             crouch_index=np.nonzero(desc.crouch_pose)[0],
             upper_index=np.array([desc.joint_names.index(n) for n in UPPER_JOINTS]),
             lower=desc.lower, upper=desc.upper, max_speed=desc.max_speed,
+            max_acceleration=desc.max_acceleration,
         )
 
     @property
@@ -87,15 +93,38 @@ class ActionMap:
         is False."""
         return np.where(np.asarray(sphere_seen, dtype=bool)[..., None], targets, 0.0)
 
-    def step_setpoints(self, setpoint: np.ndarray, target: np.ndarray, dt: float) -> np.ndarray:
-        """Return setpoints (..., n) rad moved toward ``target`` within max speed × dt.
+    def step_setpoints(self, setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarray,
+                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Return (setpoints, velocities) (..., n) rad, rad/s after ``dt`` s toward ``target``.
 
-        The crouch joints share one slow-down factor so that the crouch stays coordinated.
+        ``setpoint`` (..., n) rad and ``velocity`` (..., n) rad/s are the previous step's.
+        Each joint wants its top speed, or the speed from which it can still brake onto the
+        target, ``sqrt(2 a |target - setpoint|)``; the crouch joints are slowed to the pace
+        of the one that needs longest, so they arrive together; the change of velocity is
+        then bounded by ``a dt`` (one common factor for the crouch joints). A step that
+        would pass the target ends on it, at rest; none leaves the joint limits.
         """
         delta = target - setpoint
-        reach = self.max_speed * dt
+        accel = self.max_acceleration
+        with np.errstate(invalid="ignore"):  # inf * 0 where a joint is on its target
+            braking = np.where(delta == 0.0, 0.0, np.sqrt(2.0 * accel * np.abs(delta)))
+        speed = np.minimum(self.max_speed, braking)
+        crouch = self.crouch_index
         with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(np.abs(delta) > reach, reach / np.abs(delta), 1.0)
-        group = ratio[..., self.crouch_index].min(axis=-1, keepdims=True)
-        ratio[..., self.crouch_index] = group
-        return setpoint + delta * ratio
+            # Time each crouch joint needs at its wanted speed; all take the longest.
+            time_to_go = np.where(delta[..., crouch] == 0.0, 0.0,
+                                  np.abs(delta[..., crouch]) / speed[..., crouch])
+            slowest = time_to_go.max(axis=-1, keepdims=True)
+            crouch_speed = np.where(slowest > 0, np.abs(delta[..., crouch]) / slowest, 0.0)
+            speed = np.array(np.broadcast_to(speed, delta.shape))
+            speed[..., crouch] = crouch_speed
+            wanted = np.sign(delta) * speed
+            change = wanted - velocity
+            bound = accel * dt
+            scale = np.where(np.abs(change) > bound, bound / np.abs(change), 1.0)
+        scale[..., crouch] = scale[..., crouch].min(axis=-1, keepdims=True)
+        new_velocity = velocity + change * scale
+        travel = new_velocity * dt
+        arrived = (delta - travel) * delta <= 0.0
+        moved = np.clip(np.where(arrived, target, setpoint + travel), self.lower, self.upper)
+        return moved, np.where(arrived, 0.0, new_velocity)

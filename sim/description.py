@@ -75,7 +75,8 @@ class Joint:
     ``lower``/``upper`` rad; ``max_speed`` rad/s; ``max_torque`` N·m; ``kp`` N·m/rad,
     ``kv`` N·m·s/rad and ``armature`` kg·m² describe the twin's position servo;
     ``no_load_speed`` rad/s (>= ``max_speed``) is the motor's (or muscle's) speed at which
-    the torque it can give falls to zero.
+    the torque it can give falls to zero; ``max_acceleration`` rad/s² bounds how fast the
+    setpoint's speed changes (the servo's Profile Acceleration; inf: unlimited).
     """
 
     name: str
@@ -90,6 +91,7 @@ class Joint:
     armature: float
     no_load_speed: float
     servo: str | None = None
+    max_acceleration: float = math.inf
 
 
 @dataclass(frozen=True)
@@ -144,6 +146,11 @@ class Description:
     def max_speed(self) -> np.ndarray:
         """Return the joint speed limits (n_joints,) rad/s."""
         return np.array([j.max_speed for j in self.joints])
+
+    @property
+    def max_acceleration(self) -> np.ndarray:
+        """Return the setpoint acceleration limits (n_joints,) rad/s² (inf: unlimited)."""
+        return np.array([j.max_acceleration for j in self.joints])
 
     def joint(self, name: str) -> Joint:
         """Return the joint called ``name``."""
@@ -293,7 +300,7 @@ class _Parser:
         where = f"joints[{index}] ({name})"
         self.check_keys(raw, {"name", "body", "axis", "range_deg", "max_speed_rad_s",
                               "max_torque_nm", "kp", "kv", "armature", "no_load_speed_rad_s",
-                              "servo"}, where)
+                              "max_acceleration_rad_s2", "servo"}, where)
         if name in known:
             raise self.fail(f"{where}.name", f"duplicate name {name!r}",
                             "give each joint its own name")
@@ -331,6 +338,8 @@ class _Parser:
             kv=self.number(raw, "kv", where, positive=True),
             armature=self.number(raw, "armature", where, positive=True),
             no_load_speed=no_load_speed, servo=servo,
+            max_acceleration=(self.number(raw, "max_acceleration_rad_s2", where, positive=True)
+                              if "max_acceleration_rad_s2" in raw else math.inf),
         )
 
     def body_ref(self, raw: dict[str, Any], key: str, bodies: set[str]) -> str:

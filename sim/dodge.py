@@ -108,6 +108,8 @@ class DodgeTask:
         self.throws: list[Throw | None] = [None] * n
         self.queued: list[list[Throw]] = [[] for _ in range(n)]
         self.last_gap = np.full(n, np.inf)
+        self.setpoint_vel = np.zeros((n, twin.n_joints))
+        """The servo setpoints' velocities (n, n_joints) rad/s (the profile's state)."""
         self.episode_terms = {name: np.zeros(n) for name in REWARD_TERMS}
 
     # -- episode control -------------------------------------------------------------------
@@ -148,6 +150,7 @@ class DodgeTask:
         self.launched[ids] = False
         self.min_clearance[ids] = np.inf
         self.last_gap[ids] = np.inf
+        self.setpoint_vel[ids] = 0.0
         for total in self.episode_terms.values():
             total[ids] = 0.0
         self.qpos[np.ix_(ids, self.twin.joint_qpos)] = self.twin.still_q
@@ -192,7 +195,8 @@ class DodgeTask:
         """Advance every simulation one control step under ``action`` (n, 7)."""
         twin, n = self.twin, self.n
         targets = twin.actions.hold_neutral(twin.actions.targets(action), self._flying())
-        setpoint = twin.actions.step_setpoints(self.act, targets, self.dt)
+        setpoint, self.setpoint_vel = twin.actions.step_setpoints(
+            self.act, self.setpoint_vel, targets, self.dt)
         self.ctrl[:] = (setpoint - self.act) / self.dt
 
         launch = self.step_count == self.launch_step

@@ -8,8 +8,9 @@ distance to every part along its swept path, which no thin part can tunnel throu
 Servo model: each actuator integrates its control (a setpoint velocity, rad/s, limited to
 the joint's max speed) into its activation (the setpoint, limited to the joint range) and
 pushes with ``kp * (setpoint - q) - kv * qdot``, limited to the joint's max torque. That is
-a Dynamixel in position mode with a profile velocity: the setpoint never moves faster than
-the speed limit and the torque never exceeds the limit. The motor's back-EMF is joint
+a Dynamixel in position mode with a velocity profile: the setpoint never moves faster than
+the speed limit and the torque never exceeds the limit (the setpoint's acceleration is the
+caller's, ``ActionMap.step_setpoints``). The motor's back-EMF is joint
 damping ``max_torque / no_load_speed`` outside that limit: the torque the servo can give
 falls to zero at its no-load speed, so neither its own push nor the torso swinging on it
 drives a joint much past its speed limit (without it the waist yaw servo, saturated, was

@@ -12,7 +12,11 @@ import pytest
 from hil.dynamixel.config import load_firmware_config
 from hil.dynamixel.control_table import DRIVE_MODE_REVERSE, Reg
 from hil.dynamixel.errors import FirmwareConfigError
-from hil.dynamixel.units import RAD_S_PER_VELOCITY_UNIT, ticks_to_rad
+from hil.dynamixel.units import (
+    RAD_S2_PER_ACCELERATION_UNIT,
+    RAD_S_PER_VELOCITY_UNIT,
+    ticks_to_rad,
+)
 from sim.description import load_description
 from tests.dynamixel_fixtures import edited_config, rig_firmware
 
@@ -29,6 +33,9 @@ def test_shipped_config_matches_the_rig_description() -> None:
         assert ticks_to_rad(servo.min_position_ticks) >= joint.lower
         assert ticks_to_rad(servo.max_position_ticks) <= joint.upper
         assert servo.velocity_limit * RAD_S_PER_VELOCITY_UNIT >= joint.max_speed
+        # The twin's setpoints accelerate as the servo's profile does.
+        assert servo.profile_acceleration * RAD_S2_PER_ACCELERATION_UNIT == pytest.approx(
+            joint.max_acceleration, rel=1e-3)
 
 
 def test_eeprom_values_carry_direction_and_return_delay() -> None:

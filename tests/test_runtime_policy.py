@@ -41,13 +41,14 @@ def test_decide_rate_limits_the_policys_targets_like_training(rig: Twin,
     state = JointState(rig.still_q, np.zeros(12), np.zeros(12, bool))
     estimate = SphereEstimate(np.array([1.0, 0.0, 1.0]), np.array([-5.0, 0.0, 0.0]), None,
                               0.0, 8, 0.0)
-    last = np.zeros(12)
-    decision = runner.decide(state, estimate, last, 0.02)
+    last, velocity = np.zeros(12), np.full(12, 0.5)
+    decision = runner.decide(state, estimate, last, velocity, 0.02)
     assert decision.finite
     np.testing.assert_allclose(decision.targets, rig.actions.targets(decision.action),
                                atol=1e-6)
     np.testing.assert_array_equal(decision.desired,
-                                  rig.actions.step_setpoints(last, decision.targets, 0.02))
+                                  rig.actions.step_setpoints(last, velocity, decision.targets,
+                                                             0.02)[0])
     assert decision.obs[18] == 1.0  # the sphere is seen, with the default radius
 
 
@@ -56,6 +57,6 @@ def test_a_baseline_policy_gets_its_targets_from_the_action_map(rig: Twin) -> No
     state = JointState(np.zeros(12), np.zeros(12), np.zeros(12, bool))
     estimate = SphereEstimate(np.array([1.0, 0.0, 1.0]), np.array([-5.0, 0.0, 0.0]), 0.05,
                               0.0, 8, 0.0)
-    decision = runner.decide(state, estimate, np.zeros(12), 0.02)
+    decision = runner.decide(state, estimate, np.zeros(12), np.zeros(12), 0.02)
     assert decision.action[0] == 1.0  # a frontal sphere: full crouch
     np.testing.assert_array_equal(decision.targets, rig.actions.targets(decision.action))

@@ -40,19 +40,22 @@ def test_generated_xml_reloads(tmp_path: Path) -> None:
 def _drive(twin: Twin, targets: np.ndarray, steps: int) -> tuple[mujoco.MjData, list[float]]:
     """Run the twin toward ``targets`` through the servo setpoint profile; return data and
     the fastest joint's speed, as a fraction of its limit, per step."""
-    return _drive_from(mujoco.MjData(twin.model), twin, targets, steps)
+    data, _, speeds = _drive_from(mujoco.MjData(twin.model), np.zeros(twin.n_joints), twin,
+                                  targets, steps)
+    return data, speeds
 
 
-def _drive_from(data: mujoco.MjData, twin: Twin, targets: np.ndarray,
-                steps: int) -> tuple[mujoco.MjData, list[float]]:
+def _drive_from(data: mujoco.MjData, velocity: np.ndarray, twin: Twin, targets: np.ndarray,
+                steps: int) -> tuple[mujoco.MjData, np.ndarray, list[float]]:
+    """As ``_drive``, from ``data`` and the setpoints' ``velocity``; also return it."""
     dt = twin.desc.control_period
     speeds = []
     for _ in range(steps):
-        setpoint = twin.actions.step_setpoints(data.act.copy(), targets, dt)
+        setpoint, velocity = twin.actions.step_setpoints(data.act.copy(), velocity, targets, dt)
         data.ctrl[:] = (setpoint - data.act) / dt
         mujoco.mj_step(twin.model, data, nstep=twin.desc.n_substeps)
         speeds.append(np.abs(data.qvel[twin.joint_dof] / twin.desc.max_speed).max())
-    return data, speeds
+    return data, velocity, speeds
 
 
 @pytest.mark.parametrize("name", ["rig", "human"])
@@ -82,13 +85,14 @@ def test_back_emf_keeps_bang_bang_motion_near_the_speed_limits(rig: Twin) -> Non
     # servos swing each other. Without the motors' back-EMF (joint damping) the saturated
     # waist yaw servo was whipped to 2.6x its limit by this very sequence; with it, 1.6x.
     rng = np.random.default_rng(0)
-    data = mujoco.MjData(rig.model)
+    data, velocity = mujoco.MjData(rig.model), np.zeros(rig.n_joints)
     worst = 0.0
     for _ in range(400):
         action = rng.choice([-1.0, 0.0, 1.0], len(ACTION_NAMES))
         action[0] = rng.choice([0.0, 1.0])
-        data, speeds = _drive_from(data, rig, rig.actions.targets(action[None])[0],
-                                   int(rng.integers(3, 10)))
+        data, velocity, speeds = _drive_from(data, velocity, rig,
+                                             rig.actions.targets(action[None])[0],
+                                             int(rng.integers(3, 10)))
         worst = max(worst, *speeds)
     assert worst < 1.8
 

@@ -63,17 +63,19 @@ bodies:
 # ~90% of its no-load speed (no_load_speed_rad_s) and ~75% of its stall torque at 12 V
 # (ROBOTIS e-manual).
 # kp (N.m/rad), kv (N.m.s/rad), armature (kg.m^2, the gearbox's reflected rotor inertia)
-# make the twin's position servo.
+# make the twin's position servo; max_acceleration_rad_s2 is the servos' Profile
+# Acceleration (100 x 214.577 rev/min^2 in firmware_configs/rig_servos.yaml), which the
+# setpoints follow.
 joints:
-  - {name: left_ankle_pitch,  body: left_shin,  axis: [0, 1, 0],  range_deg: [-20, 55], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02}
-  - {name: left_knee,         body: left_thigh, axis: [0, -1, 0], range_deg: [-5, 120], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02}
-  - {name: left_hip_pitch,    body: pelvis,     axis: [0, 1, 0],  range_deg: [-20, 80], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02}
-  - {name: right_hip_pitch,   body: right_thigh, axis: [0, -1, 0], range_deg: [-20, 80], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02}
-  - {name: right_knee,        body: right_shin, axis: [0, 1, 0],  range_deg: [-5, 120], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02}
-  - {name: right_ankle_pitch, body: right_foot, axis: [0, -1, 0], range_deg: [-20, 55], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02}
-  - {name: waist_yaw,   body: abdomen, axis: [0, 0, 1],  range_deg: [-90, 90], max_speed_rad_s: 4.3, max_torque_nm: 3.0, servo: XM430-W350, no_load_speed_rad_s: 4.82, kp: 60, kv: 3.0, armature: 0.012}
-  - {name: waist_pitch, body: abdomen, axis: [0, 1, 0],  range_deg: [-30, 60], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 8.0, armature: 0.02}
-  - {name: waist_roll,  body: abdomen, axis: [1, 0, 0], range_deg: [-40, 40], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 8.0, armature: 0.02}
-  - {name: neck_yaw,    body: head,    axis: [0, 0, 1],  range_deg: [-80, 80], max_speed_rad_s: 5.4, max_torque_nm: 1.1, servo: XL430-W250, no_load_speed_rad_s: 5.97, kp: 20, kv: 1.0, armature: 0.008}
-  - {name: neck_pitch,  body: head,    axis: [0, 1, 0],  range_deg: [-30, 40], max_speed_rad_s: 5.4, max_torque_nm: 1.1, servo: XL430-W250, no_load_speed_rad_s: 5.97, kp: 20, kv: 1.0, armature: 0.008}
-  - {name: neck_roll,   body: head,    axis: [1, 0, 0], range_deg: [-30, 30], max_speed_rad_s: 5.4, max_torque_nm: 1.1, servo: XL430-W250, no_load_speed_rad_s: 5.97, kp: 20, kv: 1.0, armature: 0.008}
+  - {name: left_ankle_pitch,  body: left_shin,  axis: [0, 1, 0],  range_deg: [-20, 55], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: left_knee,         body: left_thigh, axis: [0, -1, 0], range_deg: [-5, 120], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: left_hip_pitch,    body: pelvis,     axis: [0, 1, 0],  range_deg: [-20, 80], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: right_hip_pitch,   body: right_thigh, axis: [0, -1, 0], range_deg: [-20, 80], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: right_knee,        body: right_shin, axis: [0, 1, 0],  range_deg: [-5, 120], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: right_ankle_pitch, body: right_foot, axis: [0, -1, 0], range_deg: [-20, 55], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 10.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: waist_yaw,   body: abdomen, axis: [0, 0, 1],  range_deg: [-90, 90], max_speed_rad_s: 4.3, max_torque_nm: 3.0, servo: XM430-W350, no_load_speed_rad_s: 4.82, kp: 60, kv: 3.0, armature: 0.012, max_acceleration_rad_s2: 37.45}
+  - {name: waist_pitch, body: abdomen, axis: [0, 1, 0],  range_deg: [-30, 60], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 8.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: waist_roll,  body: abdomen, axis: [1, 0, 0], range_deg: [-40, 40], max_speed_rad_s: 2.8, max_torque_nm: 8.0, servo: XM540-W270, no_load_speed_rad_s: 3.14, kp: 160, kv: 8.0, armature: 0.02, max_acceleration_rad_s2: 37.45}
+  - {name: neck_yaw,    body: head,    axis: [0, 0, 1],  range_deg: [-80, 80], max_speed_rad_s: 5.4, max_torque_nm: 1.1, servo: XL430-W250, no_load_speed_rad_s: 5.97, kp: 20, kv: 1.0, armature: 0.008, max_acceleration_rad_s2: 37.45}
+  - {name: neck_pitch,  body: head,    axis: [0, 1, 0],  range_deg: [-30, 40], max_speed_rad_s: 5.4, max_torque_nm: 1.1, servo: XL430-W250, no_load_speed_rad_s: 5.97, kp: 20, kv: 1.0, armature: 0.008, max_acceleration_rad_s2: 37.45}
+  - {name: neck_roll,   body: head,    axis: [1, 0, 0], range_deg: [-30, 30], max_speed_rad_s: 5.4, max_torque_nm: 1.1, servo: XL430-W250, no_load_speed_rad_s: 5.97, kp: 20, kv: 1.0, armature: 0.008, max_acceleration_rad_s2: 37.45}
