@@ -133,18 +133,22 @@ class DodgeTask:
         ids = np.asarray(ids, dtype=int)
         self.batch.reset(ids)
         ep = self.config.episode
+        chosen = []
         for k, i in enumerate(ids):
-            rng = self.rngs[i]
             given = throws[k] if throws is not None else None
             throw = given if given is not None else self._next_throw(i)
             self.throws[i] = throw
-            self.launch_step[i] = round(rng.uniform(*ep.launch_delay_s) / self.dt)
-            self.throw_pos[i] = throw.position
-            self.throw_vel[i] = throw.velocity
-            self.radius[i] = throw.radius
-            self.geom_size[i, self.twin.ball_geom, 0] = throw.radius
-            self.geom_rbound[i, self.twin.ball_geom] = throw.radius
-            self.geom_aabb[i, self.twin.ball_geom, 3:] = throw.radius
+            chosen.append(throw)
+            self.launch_step[i] = round(self.rngs[i].uniform(*ep.launch_delay_s) / self.dt)
+        if chosen:
+            self.throw_pos[ids] = [t.position for t in chosen]
+            self.throw_vel[ids] = [t.velocity for t in chosen]
+            radius = np.array([t.radius for t in chosen])
+            self.radius[ids] = radius
+            ball = self.twin.ball_geom
+            self.geom_size[ids, ball, 0] = radius
+            self.geom_rbound[ids, ball] = radius
+            self.geom_aabb[ids, ball, 3:] = radius[:, None]
         self.step_count[ids] = 0
         self.settle_left[ids] = -1
         self.launched[ids] = False
@@ -229,9 +233,9 @@ class DodgeTask:
             path = ballistic_points(start_pos[near], start_vel[near], self.dt, self.n_path)
             frac = (np.arange(1, self.n_path + 1) / self.n_path)[None, :, None] * (
                 self.ncon[near].reshape(-1, 1, 1) == 0)
-            d0 = part_distances(path, before_centers[near], before_rot[near], twin.shapes)
-            d1 = part_distances(path, pose.part_centers[near], pose.part_rotations[near],
-                                twin.shapes)
+            d0, d1 = part_distances(  # at the step's start and end poses, in one call
+                path, np.stack([before_centers[near], pose.part_centers[near]]),
+                np.stack([before_rot[near], pose.part_rotations[near]]), twin.shapes)
             path_gaps = (1 - frac) * d0 + frac * d1 - self.radius[near, None, None]
             touching = (path_gaps < 0).any(axis=2)
             hit[near] = touching.any(axis=1)

@@ -11,6 +11,7 @@ so a fast sphere cannot pass through a part between two samples.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -56,10 +57,21 @@ class PartShapes:
             vulnerability=np.array([b.vulnerability for b in desc.bodies]),
         )
 
-    @property
-    def type_index(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return the indices of the box, sphere and capsule parts."""
-        return tuple(np.nonzero(self.types == t)[0] for t in (BOX, SPHERE, CAPSULE))  # type: ignore[return-value]
+    @cached_property
+    def by_type(self) -> np.ndarray:
+        """Return (n,) the part indices grouped by shape: boxes, spheres, then capsules."""
+        return np.argsort(self.types, kind="stable")
+
+    @cached_property
+    def by_type_inverse(self) -> np.ndarray:
+        """Return (n,) the permutation that undoes ``by_type``."""
+        return np.argsort(self.by_type)
+
+    @cached_property
+    def type_blocks(self) -> tuple[slice, slice, slice]:
+        """Return the slices of the boxes, spheres and capsules in ``by_type`` order."""
+        n_box, n_sphere = int((self.types == BOX).sum()), int((self.types == SPHERE).sum())
+        return slice(0, n_box), slice(n_box, n_box + n_sphere), slice(n_box + n_sphere, None)
 
     def reach_from(self, points: np.ndarray) -> np.ndarray:
         """Return (...,) m: an upper bound of the distance from points (..., 3) to any part.
@@ -88,29 +100,35 @@ def part_distances(points: np.ndarray, centers: np.ndarray, rotations: np.ndarra
     the parts' world poses (``geom_xpos``, ``geom_xmat``; None: axis-aligned, as at the
     neutral pose). Negative inside a part.
     """
-    offset = points[..., :, None, :] - centers[..., None, :, :]
+    # The parts are taken grouped by shape (``by_type``), so each shape's formula runs on
+    # a contiguous block. Points go into each part's frame, local = R^T (p - c), as rows
+    # (p - c)^T R shaped (..., n, k, 3): one matmul of all k points per part (p^T R - c^T R)
+    # where there are many, an einsum for a single point (numpy's stacked 1x3 matmuls are
+    # slower there).
+    order = shapes.by_type
+    centers = centers[..., order, :]
     if rotations is None:
-        local = offset
+        local = points[..., None, :, :] - centers[..., :, None, :]
+    elif points.shape[-2] == 1:
+        local = np.einsum("...ni,...nij->...nj", points - centers,
+                          rotations[..., order, :, :])[..., :, None, :]
     else:
-        # Into each part's frame: local = R^T (p - c), as (..., k, n, 3).
-        rot = rotations[..., None, :, :, :]
-        local = (offset[..., 0:1] * rot[..., 0, :] + offset[..., 1:2] * rot[..., 1, :]
-                 + offset[..., 2:3] * rot[..., 2, :])
+        rot = rotations[..., order, :, :]
+        local = (np.matmul(points[..., None, :, :], rot)
+                 - np.einsum("...ni,...nij->...nj", centers, rot)[..., :, None, :])
+    size = shapes.sizes[order][:, None, :]  # (n, 1, 3): broadcast over the points
+    box, sphere, capsule = shapes.type_blocks
     out = np.empty(local.shape[:-1])
-    size = shapes.sizes
-    box, sphere, capsule = shapes.type_index
-    if len(box):
-        q = np.abs(local[..., box, :]) - size[box]
-        outside = np.sqrt((np.maximum(q, 0.0) ** 2).sum(axis=-1))
-        out[..., box] = outside + np.minimum(q.max(axis=-1), 0.0)
-    if len(sphere):
-        out[..., sphere] = np.sqrt((local[..., sphere, :] ** 2).sum(axis=-1)) - size[sphere, 0]
-    if len(capsule):
-        c = local[..., capsule, :]
-        z = np.clip(c[..., 2], -size[capsule, 1], size[capsule, 1])
-        out[..., capsule] = (np.sqrt(c[..., 0] ** 2 + c[..., 1] ** 2 + (c[..., 2] - z) ** 2)
-                             - size[capsule, 0])
-    return out
+    q = np.abs(local[..., box, :, :]) - size[box]
+    out[..., box, :] = (np.sqrt((np.maximum(q, 0.0) ** 2).sum(axis=-1))
+                        + np.minimum(q.max(axis=-1), 0.0))
+    out[..., sphere, :] = (np.sqrt((local[..., sphere, :, :] ** 2).sum(axis=-1))
+                           - size[sphere, :, 0])
+    c = local[..., capsule, :, :]
+    z = np.clip(c[..., 2], -size[capsule, :, 1], size[capsule, :, 1])
+    out[..., capsule, :] = (np.sqrt(c[..., 0] ** 2 + c[..., 1] ** 2 + (c[..., 2] - z) ** 2)
+                            - size[capsule, :, 0])
+    return np.swapaxes(out[..., shapes.by_type_inverse, :], -1, -2)
 
 
 def ballistic_points(position: np.ndarray, velocity: np.ndarray, duration: float,
