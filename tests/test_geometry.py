@@ -40,6 +40,44 @@ def test_rotated_part_is_measured_in_its_frame() -> None:
     assert d[0, 2] == pytest.approx(0.01 - 0.02)
 
 
+def _one_distance(point: np.ndarray, center: np.ndarray, rotation: np.ndarray, kind: int,
+                  size: np.ndarray) -> float:
+    """The distance from one point to one part, written out plainly."""
+    x, y, z = rotation.T @ (point - center)
+    if kind == SPHERE:
+        return float(np.sqrt(x * x + y * y + z * z) - size[0])
+    if kind == CAPSULE:
+        on_axis = min(max(z, -size[1]), size[1])
+        return float(np.sqrt(x * x + y * y + (z - on_axis) ** 2) - size[0])
+    q = np.abs([x, y, z]) - size
+    return float(np.linalg.norm(np.maximum(q, 0.0)) + min(q.max(), 0.0))
+
+
+@pytest.mark.parametrize("n_points", [1, 7])
+def test_batched_distances_match_one_at_a_time_for_parts_in_any_order(n_points: int) -> None:
+    # Shapes interleaved (the code groups them by shape internally), rotated at random,
+    # over two leading dimensions: every entry equals the plain one-point computation.
+    rng = np.random.default_rng(4)
+    types = np.array([CAPSULE, BOX, SPHERE, BOX, CAPSULE])
+    shapes = PartShapes(names=tuple("abcde"), types=types,
+                        sizes=np.array([[0.02, 0.1, 0], [0.1, 0.2, 0.3], [0.05, 0, 0],
+                                        [0.04, 0.02, 0.1], [0.03, 0.05, 0]]),
+                        neutral_centers=np.zeros((5, 3)), vulnerability=np.ones(5, int))
+    centers = rng.normal(scale=0.2, size=(2, 3, 5, 3))
+    rotations = np.linalg.qr(rng.normal(size=(2, 3, 5, 3, 3)))[0]
+    points = rng.normal(scale=0.3, size=(3, n_points, 3))  # broadcast over the first axis
+    d = part_distances(points, centers, rotations, shapes)
+    assert d.shape == (2, 3, n_points, 5)
+    for a, b, k, j in np.ndindex(d.shape):
+        assert d[a, b, k, j] == pytest.approx(_one_distance(
+            points[b, k], centers[a, b, j], rotations[a, b, j], types[j], shapes.sizes[j]),
+            abs=1e-12)
+    aligned = part_distances(points, centers[0], None, shapes)
+    np.testing.assert_allclose(
+        aligned, part_distances(points, centers[0], np.broadcast_to(np.eye(3), (3, 5, 3, 3)),
+                                shapes), atol=1e-12)
+
+
 def test_support_polygon_margin() -> None:
     square = SupportPolygon.from_vertices(np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float))
     np.testing.assert_allclose(square.center, [0.5, 0.5])
