@@ -116,7 +116,6 @@ class ActionMap:
                                   np.abs(delta[..., crouch]) / speed[..., crouch])
             slowest = time_to_go.max(axis=-1, keepdims=True)
             crouch_speed = np.where(slowest > 0, np.abs(delta[..., crouch]) / slowest, 0.0)
-            speed = np.array(np.broadcast_to(speed, delta.shape))
             speed[..., crouch] = crouch_speed
             wanted = np.sign(delta) * speed
             change = wanted - velocity
