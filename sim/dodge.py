@@ -8,7 +8,8 @@ single env seeded s + i exactly.
 An episode: the rig stands at neutral; after the launch delay the sphere is thrown (a
 sampled throw, or one given); every control step with the sphere in flight the policy's
 action becomes joint targets (the neutral pose otherwise: ``ActionMap.hold_neutral``), the
-servo setpoints move toward them within the speed limits and the physics advances. The
+servo setpoints move toward them as the servos' profile moves them (speed and acceleration
+limits: ``ActionMap.step_setpoints``) and the physics advances. The
 episode ends when the sphere hits a part (terminal hit reward), when the CoM leaves the
 support polygon (fall), or ``settle_s`` after the sphere passed untouched (dodge reward at
 the pass; the sphere is then gone and the body goes back to neutral, which measures how
