@@ -1,0 +1,134 @@
+"""Benchmark: how many throws can be dodged at all, by holding one extreme pose.
+
+    python tools/dodge_ceiling.py [--description rig] [--random 400] [--seed 7]
+                                  [--compare EVAL.json] [--json OUT.json]
+
+For every throw of ``hil eval``'s random set (same ``--random N --seed S``, so the throws
+are the same), runs each pose of a grid from the sphere's launch to its pass or hit: the
+crouch off or full, and each waist and neck joint but the neck's yaw at its lower limit,
+neutral or its upper limit (2 x 3^5 = 486 poses; targets as the actions -1, 0, 1 give
+them, reached as fast as the servos' profile allows). A throw some pose dodges without a
+fall is dodgeable; the fraction of such throws bounds what a policy that commits to one
+pose can reach, and is a lower bound of what any policy could.
+
+``--compare`` takes a ``hil eval --json`` file of the same throws and counts the policy's
+misses that a held pose dodges. Figures and the machine are recorded in MODEL_CARD.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import os
+import platform
+import time
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sim.actions import ACTION_NAMES
+from sim.config import DodgeConfig, load_config
+from sim.description import load_description
+from sim.dodge import FELL, HIT, DodgeTask
+from sim.evaluate import eval_config
+from sim.throws import Throw, ThrowSampler
+from sim.twin import Twin
+
+FIXED = ("neck_yaw",)
+"""Joints the grid leaves at neutral (turning the head about the vertical moves no part
+out of a path)."""
+
+
+def pose_grid() -> np.ndarray:
+    """Return the held actions (n_poses, 7): crouch 0 or 1, the others -1, 0 or 1."""
+    levels = [(0.0, 1.0) if name == "crouch" else (0.0,) if name in FIXED else (-1.0, 0.0, 1.0)
+              for name in ACTION_NAMES]
+    return np.array(list(itertools.product(*levels)), dtype=np.float32)
+
+
+def held_outcomes(twin: Twin, config: DodgeConfig, throw: Throw, poses: np.ndarray,
+                  nthread: int) -> np.ndarray:
+    """Return (n_poses,) bool: holding each pose dodges ``throw`` without falling."""
+    n = len(poses)
+    task = DodgeTask(twin, config, n, nthread=nthread)
+    task.reset(np.arange(n), [throw] * n)
+    dodged = np.zeros(n, dtype=bool)
+    running = np.ones(n, dtype=bool)
+    while running.any():
+        result = task.step(poses)
+        ended = running & (result.terminated | result.truncated)
+        dodged |= ended & (result.outcome != HIT) & (result.outcome != FELL) & ~result.truncated
+        running &= ~ended
+    return dodged
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--description", default="rig")
+    parser.add_argument("--random", type=int, default=400, metavar="N")
+    parser.add_argument("--seed", type=int, default=7)
+    parser.add_argument("--compare", type=Path, help="hil eval --json file of the same throws")
+    parser.add_argument("--json", type=Path, help="write per-throw results here")
+    parser.add_argument("--nthread", type=int, default=2)
+    args = parser.parse_args()
+
+    desc = load_description(args.description)
+    twin = Twin(desc)
+    base = load_config(desc.name)
+    # Judged at the pass: no settling afterwards (the pose is released there anyway).
+    config = eval_config(dataclasses.replace(
+        base, episode=dataclasses.replace(base.episode, settle_s=0.0)))
+    still = twin.still_pose
+    sampler = ThrowSampler(base.throws, twin.shapes, (still.part_centers, still.part_rotations))
+    throws = sampler.sample_many(np.random.default_rng(args.seed), args.random)
+    poses = pose_grid()
+    print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
+          f"{platform.python_version()}; {len(throws)} throws x {len(poses)} held poses")
+
+    t0 = time.perf_counter()
+    dodgeable = np.zeros(len(throws), dtype=bool)
+    poses_that_dodge = np.zeros(len(throws), dtype=int)
+    for i, throw in enumerate(tqdm(throws, unit="throw", disable=None)):
+        ok = held_outcomes(twin, config, throw, poses, args.nthread)
+        dodgeable[i], poses_that_dodge[i] = ok.any(), ok.sum()
+    wall = time.perf_counter() - t0
+
+    groups: Counter[str] = Counter()
+    dodgeable_groups: Counter[str] = Counter()
+    for throw, ok in zip(throws, dodgeable, strict=True):
+        key = f"{throw.target}/{throw.side}"
+        groups[key] += 1
+        dodgeable_groups[key] += int(ok)
+    print(f"dodgeable by a held pose: {dodgeable.sum()} of {len(throws)} "
+          f"({dodgeable.mean():.1%}) in {wall:.0f} s")
+    for key in sorted(groups):
+        print(f"  {key:<22} {dodgeable_groups[key]:>4} / {groups[key]}")
+
+    report: dict[str, object] = {
+        "description": desc.name, "random": args.random, "seed": args.seed,
+        "poses": len(poses), "dodgeable_fraction": float(dodgeable.mean()),
+        "throws": [{"index": i, "target": t.target, "side": t.side, "dodgeable": bool(ok),
+                    "poses_that_dodge": int(k)}
+                   for i, (t, ok, k) in enumerate(zip(throws, dodgeable, poses_that_dodge,
+                                                      strict=True))],
+    }
+    if args.compare is not None:
+        records = json.loads(args.compare.read_text())["sets"][
+            f"random{args.random}_seed{args.seed}"]["throws"]
+        missed = np.array([r["outcome"] != "dodged" for r in records])
+        print(f"{args.compare.name}: dodged {(~missed).sum()} of {len(records)}; of its "
+              f"{missed.sum()} misses, {(missed & dodgeable).sum()} are dodgeable by a "
+              f"held pose")
+        report["compared"] = {"policy_file": str(args.compare),
+                              "missed": int(missed.sum()),
+                              "missed_dodgeable": int((missed & dodgeable).sum())}
+    if args.json is not None:
+        args.json.write_text(json.dumps(report, indent=1) + "\n")
+
+
+if __name__ == "__main__":
+    main()
