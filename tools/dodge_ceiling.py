@@ -3,16 +3,16 @@
     python tools/dodge_ceiling.py [--description rig] [--random 400] [--seed 7]
                                   [--compare EVAL.json] [--json OUT.json]
 
-For every throw of ``hil eval``'s random set (same ``--random N --seed S``, so the throws
-are the same), runs each pose of a grid from the sphere's launch to its pass or hit: the
-crouch off or full, and each waist and neck joint but the neck's yaw at its lower limit,
-neutral or its upper limit (2 x 3^5 = 486 poses; targets as the actions -1, 0, 1 give
-them, reached as fast as the servos' profile allows). A throw some pose dodges without a
-fall is dodgeable; the fraction of such throws bounds what a policy that commits to one
-pose can reach, and is a lower bound of what any policy could.
+For the paper's 17 scenarios and ``hil eval``'s random set (same ``--random N --seed S``,
+so the throws are the same), runs every throw against each pose of a grid, held from the
+sphere's launch to its pass or hit: the crouch off or full, and each waist and neck joint
+but the neck's yaw at its lower limit, neutral or its upper limit (2 x 3^5 = 486 poses;
+targets as the actions -1, 0, 1 give them, reached as fast as the servos' profile allows).
+A throw some pose dodges without a fall is dodgeable: the fraction of such throws is what
+a policy that commits to one pose at once can reach, and a lower bound of what any could.
 
-``--compare`` takes a ``hil eval --json`` file of the same throws and counts the policy's
-misses that a held pose dodges. Figures and the machine are recorded in MODEL_CARD.md.
+``--compare`` takes a ``hil eval --json`` file of the same throw sets and counts, per set,
+the policy's misses that a held pose dodges. Figures and the machine: docs/throws.md.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig, load_config
 from sim.description import load_description
 from sim.dodge import FELL, HIT, DodgeTask
-from sim.evaluate import eval_config
-from sim.throws import Throw, ThrowSampler
+from sim.evaluate import eval_config, scenario_throws
+from sim.throws import Throw, ThrowSampler, load_scenarios
 from sim.twin import Twin
 
 FIXED = ("neck_yaw",)
@@ -84,48 +84,42 @@ def main() -> None:
         base, episode=dataclasses.replace(base.episode, settle_s=0.0)))
     still = twin.still_pose
     sampler = ThrowSampler(base.throws, twin.shapes, (still.part_centers, still.part_rotations))
-    throws = sampler.sample_many(np.random.default_rng(args.seed), args.random)
+    sets = {"paper17": scenario_throws(load_scenarios(), sampler),
+            f"random{args.random}_seed{args.seed}": sampler.sample_many(
+                np.random.default_rng(args.seed), args.random)}
     poses = pose_grid()
+    compared = json.loads(args.compare.read_text())["sets"] if args.compare else {}
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
-          f"{platform.python_version()}; {len(throws)} throws x {len(poses)} held poses")
+          f"{platform.python_version()}; {len(poses)} held poses")
 
-    t0 = time.perf_counter()
-    dodgeable = np.zeros(len(throws), dtype=bool)
-    poses_that_dodge = np.zeros(len(throws), dtype=int)
-    for i, throw in enumerate(tqdm(throws, unit="throw", disable=None)):
-        ok = held_outcomes(twin, config, throw, poses, args.nthread)
-        dodgeable[i], poses_that_dodge[i] = ok.any(), ok.sum()
-    wall = time.perf_counter() - t0
-
-    groups: Counter[str] = Counter()
-    dodgeable_groups: Counter[str] = Counter()
-    for throw, ok in zip(throws, dodgeable, strict=True):
-        key = f"{throw.target}/{throw.side}"
-        groups[key] += 1
-        dodgeable_groups[key] += int(ok)
-    print(f"dodgeable by a held pose: {dodgeable.sum()} of {len(throws)} "
-          f"({dodgeable.mean():.1%}) in {wall:.0f} s")
-    for key in sorted(groups):
-        print(f"  {key:<22} {dodgeable_groups[key]:>4} / {groups[key]}")
-
-    report: dict[str, object] = {
-        "description": desc.name, "random": args.random, "seed": args.seed,
-        "poses": len(poses), "dodgeable_fraction": float(dodgeable.mean()),
-        "throws": [{"index": i, "target": t.target, "side": t.side, "dodgeable": bool(ok),
-                    "poses_that_dodge": int(k)}
-                   for i, (t, ok, k) in enumerate(zip(throws, dodgeable, poses_that_dodge,
-                                                      strict=True))],
-    }
-    if args.compare is not None:
-        records = json.loads(args.compare.read_text())["sets"][
-            f"random{args.random}_seed{args.seed}"]["throws"]
-        missed = np.array([r["outcome"] != "dodged" for r in records])
-        print(f"{args.compare.name}: dodged {(~missed).sum()} of {len(records)}; of its "
-              f"{missed.sum()} misses, {(missed & dodgeable).sum()} are dodgeable by a "
-              f"held pose")
-        report["compared"] = {"policy_file": str(args.compare),
-                              "missed": int(missed.sum()),
-                              "missed_dodgeable": int((missed & dodgeable).sum())}
+    report: dict[str, object] = {"description": desc.name, "poses": len(poses), "sets": {}}
+    for name, throws in sets.items():
+        t0 = time.perf_counter()
+        counts = np.array([held_outcomes(twin, config, throw, poses, args.nthread).sum()
+                           for throw in tqdm(throws, unit="throw", desc=name, disable=None)])
+        dodgeable = counts > 0
+        print(f"{name}: dodgeable by a held pose: {dodgeable.sum()} of {len(throws)} "
+              f"({dodgeable.mean():.1%}) in {time.perf_counter() - t0:.0f} s")
+        groups: Counter[str] = Counter()
+        dodgeable_groups: Counter[str] = Counter()
+        for throw, ok in zip(throws, dodgeable, strict=True):
+            groups[f"{throw.target}/{throw.side}"] += 1
+            dodgeable_groups[f"{throw.target}/{throw.side}"] += int(ok)
+        for key in sorted(groups):
+            print(f"  {key:<22} {dodgeable_groups[key]:>4} / {groups[key]}")
+        entry: dict[str, object] = {
+            "dodgeable_fraction": float(dodgeable.mean()),
+            "throws": [{"index": i, "target": t.target, "side": t.side,
+                        "poses_that_dodge": int(k)} for i, (t, k) in enumerate(
+                            zip(throws, counts, strict=True))]}
+        if name in compared:
+            missed = np.array([r["outcome"] != "dodged" for r in compared[name]["throws"]])
+            print(f"  {args.compare}: dodged {(~missed).sum()} of {len(missed)}; of its "
+                  f"{missed.sum()} misses, {(missed & dodgeable).sum()} are dodgeable by a "
+                  f"held pose")
+            entry["policy_missed"] = int(missed.sum())
+            entry["policy_missed_dodgeable"] = int((missed & dodgeable).sum())
+        report["sets"][name] = entry  # type: ignore[index]
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
 
