@@ -13,7 +13,7 @@ from hil.cli import main
 from sim.description import load_description
 from sim.export import PolicyMismatchError, check_metadata, parity
 from sim.policy import OnnxPolicy
-from sim.train import TrainConfig, train
+from sim.train import TrainConfig, thread_phases, train
 
 SMALL = {"steps": 4096, "n_envs": 16, "n_steps": 64, "batch_size": 512, "n_epochs": 2,
          "checkpoint_every": 2048, "net_arch": (32, 32)}
@@ -82,6 +82,20 @@ def test_eval_on_a_few_throws_writes_json(run_dir: Path, tmp_path: Path) -> None
     records = doc["sets"]["random6_seed5"]["throws"]
     assert len(records) == 6 and {"outcome", "clearance_m", "effort_rad"} <= set(records[0])
     assert doc["compared"]["still"]["dodge_rate"] == 0.0
+
+
+def test_rollouts_and_updates_run_on_their_own_thread_counts() -> None:
+    import torch
+
+    before = torch.get_num_threads()
+    phases = thread_phases(TrainConfig(torch_threads=2, rollout_torch_threads=1))
+    try:
+        phases.on_rollout_start()
+        assert torch.get_num_threads() == 1
+        phases.on_rollout_end()
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
 
 
 def test_bad_override_is_named() -> None:

@@ -21,7 +21,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
 from sim.env import DodgeEnv
-from sim.train import TrainConfig
+from sim.train import TrainConfig, thread_phases
 from sim.vec_env import DodgeVecEnv
 
 
@@ -30,9 +30,9 @@ def rate(env: Any, config: TrainConfig, steps: int) -> float:
     model = PPO("MlpPolicy", env, n_steps=config.n_steps, batch_size=config.batch_size,
                 n_epochs=config.n_epochs, learning_rate=config.learning_rate,
                 policy_kwargs={"net_arch": list(config.net_arch)}, device="cpu", seed=0)
-    model.learn(config.n_steps * config.n_envs)  # warm-up
+    model.learn(config.n_steps * config.n_envs, callback=thread_phases(config))  # warm-up
     t0 = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False)
+    model.learn(steps, reset_num_timesteps=False, callback=thread_phases(config))
     return steps / (time.perf_counter() - t0)
 
 

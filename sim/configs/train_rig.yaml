@@ -3,6 +3,7 @@ steps: 6000000
 n_envs: 256
 nthread: 2
 torch_threads: 2
+rollout_torch_threads: 1
 n_steps: 16
 batch_size: 2048
 n_epochs: 5
