@@ -33,7 +33,7 @@ from tqdm import tqdm
 from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig, load_config
 from sim.description import load_description
-from sim.dodge import FELL, HIT, DodgeTask
+from sim.dodge import DODGED, DodgeTask
 from sim.evaluate import eval_config, scenario_throws
 from sim.throws import Throw, ThrowSampler, load_scenarios
 from sim.twin import Twin
@@ -61,7 +61,7 @@ def held_outcomes(twin: Twin, config: DodgeConfig, throw: Throw, poses: np.ndarr
     while running.any():
         result = task.step(poses)
         ended = running & (result.terminated | result.truncated)
-        dodged |= ended & (result.outcome != HIT) & (result.outcome != FELL) & ~result.truncated
+        dodged |= ended & (result.outcome == DODGED)
         running &= ~ended
     return dodged
 
