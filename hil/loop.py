@@ -82,9 +82,9 @@ class PolicyFaultError(RuntimeError):
 class LoopConfig:
     """Settings of the loop.
 
-    ``rate_hz`` Hz; ``duration_s`` s of policy run (None: until stopped, or until every
-    planned throw is decided); ``max_overruns_in_row`` and ``max_non_finite_in_row``
-    ticks: see the module docstring.
+    ``rate_hz`` Hz; ``duration_s`` s of policy run, to the nearest tick (None: until
+    stopped, or until every planned throw is decided); ``max_overruns_in_row`` and
+    ``max_non_finite_in_row`` ticks: see the module docstring.
     """
 
     rate_hz: float = 50.0
@@ -162,7 +162,9 @@ def run_loop(rig: GuardedBackend, runner: PolicyRunner, feed: TrackerFeed,
     limiter = rig.limiter
     while True:
         now = clock.now()
-        if config.duration_s is not None and now - start >= config.duration_s - 1e-9:
+        # Half a period of slack: the run ends at the tick nearest its duration, whatever
+        # the rounding of a clock that sums periods onto a large start (the uptime).
+        if config.duration_s is not None and now - start >= config.duration_s - period / 2:
             break
         if finished is not None and finished():
             break

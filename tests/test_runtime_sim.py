@@ -16,6 +16,8 @@ import pytest
 from hil.backend import JointCommand, JointState
 from hil.backends.sim import SimBackend
 from hil.cli import main
+from hil.commands import run as run_command
+from hil.loop import VirtualClock
 from hil.runlog import read_log
 from hil.safety import limit
 from sim.observation import N_OBS
@@ -47,8 +49,18 @@ def test_a_throw_that_misses_is_dodged(tmp_path: Path, capsys) -> None:
     assert "dodged" in result.out and result.summary["throws"]["dodged"] == 1
 
 
-def test_ten_seconds_of_policy_run_without_realtime(tmp_path: Path, capsys,
-                                                    linear_policy: Path) -> None:  # noqa: F811
+class UptimeClock(VirtualClock):
+    """The virtual clock of a machine up for four months: it sums periods onto 1e7 s."""
+
+    def __init__(self) -> None:
+        super().__init__(start=1e7)
+
+
+@pytest.mark.parametrize("clock", [VirtualClock, UptimeClock])
+def test_ten_seconds_of_policy_run_without_realtime(tmp_path: Path, capsys, monkeypatch,
+                                                    linear_policy: Path,  # noqa: F811
+                                                    clock: type[VirtualClock]) -> None:
+    monkeypatch.setattr(run_command, "VirtualClock", clock)
     result = run_hil(["--policy", str(linear_policy), "--no-realtime", "--duration", "10",
                       "--seed", "3"], tmp_path / "run.log.jsonl", capsys)
     assert result.code == 0, result.message
