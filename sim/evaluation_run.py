@@ -55,8 +55,10 @@ class EvalOutcome:
     json: dict[str, Any] = field(default_factory=dict)
 
 
-def _throw_sets(request: EvalRequest, sampler: ThrowSampler,
-                scenarios: tuple[Scenario, ...]) -> dict[str, list[Throw]]:
+def throw_sets(request: EvalRequest, sampler: ThrowSampler,
+               scenarios: tuple[Scenario, ...]) -> dict[str, list[Throw]]:
+    """Return the request's throw sets by name (``paper17``, the file's name,
+    ``random<N>_seed<S>``), as the JSON document names them."""
     sets: dict[str, list[Throw]] = {}
     if request.scenarios:
         sets["paper17"] = scenario_throws(scenarios, sampler)
@@ -78,7 +80,7 @@ def evaluate(request: EvalRequest) -> EvalOutcome:
     still = twin.still_pose
     sampler = ThrowSampler(config.throws, twin.shapes, (still.part_centers, still.part_rotations))
     scenarios = load_scenarios()
-    sets = _throw_sets(request, sampler, scenarios)
+    sets = throw_sets(request, sampler, scenarios)
     policies = [load_policy(p, desc) for p in request.policies]
     names = [p.name for p in policies]
     results: dict[str, dict[str, list[ThrowResult]]] = {n: {} for n in names}

@@ -31,11 +31,12 @@ import numpy as np
 from tqdm import tqdm
 
 from sim.actions import ACTION_NAMES
-from sim.config import DodgeConfig, load_config
+from sim.config import load_config
 from sim.description import load_description
 from sim.dodge import DODGED, DodgeTask
-from sim.evaluate import eval_config, scenario_throws
-from sim.throws import Throw, ThrowSampler, load_scenarios
+from sim.evaluate import eval_config
+from sim.evaluation_run import EvalRequest, throw_sets
+from sim.throws import Throw, load_scenarios
 from sim.twin import Twin
 
 FIXED = ("neck_yaw",)
@@ -50,11 +51,12 @@ def pose_grid() -> np.ndarray:
     return np.array(list(itertools.product(*levels)), dtype=np.float32)
 
 
-def held_outcomes(twin: Twin, config: DodgeConfig, throw: Throw, poses: np.ndarray,
-                  nthread: int) -> np.ndarray:
-    """Return (n_poses,) bool: holding each pose dodges ``throw`` without falling."""
+def held_outcomes(task: DodgeTask, throw: Throw, poses: np.ndarray) -> np.ndarray:
+    """Return (n_poses,) bool: holding each pose dodges ``throw`` without falling.
+
+    ``task`` has one simulation per pose (``task.n == len(poses)``).
+    """
     n = len(poses)
-    task = DodgeTask(twin, config, n, nthread=nthread)
     task.reset(np.arange(n), [throw] * n)
     dodged = np.zeros(n, dtype=bool)
     running = np.ones(n, dtype=bool)
@@ -82,12 +84,10 @@ def main() -> None:
     # Judged at the pass: no settling afterwards (the pose is released there anyway).
     config = eval_config(dataclasses.replace(
         base, episode=dataclasses.replace(base.episode, settle_s=0.0)))
-    still = twin.still_pose
-    sampler = ThrowSampler(base.throws, twin.shapes, (still.part_centers, still.part_rotations))
-    sets = {"paper17": scenario_throws(load_scenarios(), sampler),
-            f"random{args.random}_seed{args.seed}": sampler.sample_many(
-                np.random.default_rng(args.seed), args.random)}
     poses = pose_grid()
+    task = DodgeTask(twin, config, len(poses), nthread=args.nthread)
+    request = EvalRequest(desc.name, (), random=args.random, seed=args.seed)
+    sets = throw_sets(request, task.sampler, load_scenarios())
     compared = json.loads(args.compare.read_text())["sets"] if args.compare else {}
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
           f"{platform.python_version()}; {len(poses)} held poses")
@@ -95,7 +95,7 @@ def main() -> None:
     report: dict[str, object] = {"description": desc.name, "poses": len(poses), "sets": {}}
     for name, throws in sets.items():
         t0 = time.perf_counter()
-        counts = np.array([held_outcomes(twin, config, throw, poses, args.nthread).sum()
+        counts = np.array([held_outcomes(task, throw, poses).sum()
                            for throw in tqdm(throws, unit="throw", desc=name, disable=None)])
         dodgeable = counts > 0
         print(f"{name}: dodgeable by a held pose: {dodgeable.sum()} of {len(throws)} "
@@ -119,6 +119,8 @@ def main() -> None:
                   f"held pose")
             entry["policy_missed"] = int(missed.sum())
             entry["policy_missed_dodgeable"] = int((missed & dodgeable).sum())
+        elif args.compare is not None:
+            print(f"  {args.compare} has no set {name}: not compared")
         report["sets"][name] = entry  # type: ignore[index]
     if args.json is not None:
         args.json.write_text(json.dumps(report, indent=1) + "\n")
