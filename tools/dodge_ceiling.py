@@ -92,7 +92,7 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
           f"{platform.python_version()}; {len(poses)} held poses")
 
-    report: dict[str, object] = {"description": desc.name, "poses": len(poses), "sets": {}}
+    per_set: dict[str, dict[str, object]] = {}
     for name, throws in sets.items():
         t0 = time.perf_counter()
         counts = np.array([held_outcomes(task, throw, poses).sum()
@@ -100,11 +100,9 @@ def main() -> None:
         dodgeable = counts > 0
         print(f"{name}: dodgeable by a held pose: {dodgeable.sum()} of {len(throws)} "
               f"({dodgeable.mean():.1%}) in {time.perf_counter() - t0:.0f} s")
-        groups: Counter[str] = Counter()
-        dodgeable_groups: Counter[str] = Counter()
-        for throw, ok in zip(throws, dodgeable, strict=True):
-            groups[f"{throw.target}/{throw.side}"] += 1
-            dodgeable_groups[f"{throw.target}/{throw.side}"] += int(ok)
+        keys = [f"{throw.target}/{throw.side}" for throw in throws]
+        groups = Counter(keys)
+        dodgeable_groups = Counter(k for k, ok in zip(keys, dodgeable, strict=True) if ok)
         for key in sorted(groups):
             print(f"  {key:<22} {dodgeable_groups[key]:>4} / {groups[key]}")
         entry: dict[str, object] = {
@@ -121,8 +119,9 @@ def main() -> None:
             entry["policy_missed_dodgeable"] = int((missed & dodgeable).sum())
         elif args.compare is not None:
             print(f"  {args.compare} has no set {name}: not compared")
-        report["sets"][name] = entry  # type: ignore[index]
+        per_set[name] = entry
     if args.json is not None:
+        report = {"description": desc.name, "poses": len(poses), "sets": per_set}
         args.json.write_text(json.dumps(report, indent=1) + "\n")
 
 
