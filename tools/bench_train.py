@@ -5,35 +5,110 @@
 Trains the same PPO (the shipped training config) for ``--steps`` steps twice in one run:
 over ``DodgeVecEnv`` (one ``mujoco.batch`` for all simulations) and over SB3's
 ``DummyVecEnv`` of single ``DodgeEnv``s, and prints steps/s of each (stepping plus updates)
-and their ratio. Figures and the machine are recorded in docs/training.md.
+and their ratio, and for the batched run the time in rollouts (stepping and the policy's
+inference) and in updates: the updates alone bound the rate a faster twin could reach;
+and what one minibatch of the updates costs in the network alone (forward pass, and
+forward, backward and Adam step), against SB3's whole update per minibatch.
+Figures and the machine are recorded in docs/training.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import platform
 import time
 from typing import Any
 
+import gymnasium as gym
+import numpy as np
 import torch
 from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
+from sim.actions import ACTION_NAMES
 from sim.env import DodgeEnv
+from sim.observation import N_OBS
 from sim.train import TrainConfig, thread_phases
 from sim.vec_env import DodgeVecEnv
 
 
-def rate(env: Any, config: TrainConfig, steps: int) -> float:
+class RolloutTimer(BaseCallback):
+    """Sums the wall time (s) PPO spends collecting rollouts; the rest of a run is updates."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.seconds = 0.0
+        self.rollouts = 0
+        self._start = 0.0
+
+    def _on_rollout_start(self) -> None:
+        self.rollouts += 1
+        self._start = time.perf_counter()
+
+    def _on_rollout_end(self) -> None:
+        self.seconds += time.perf_counter() - self._start
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def rate(env: Any, config: TrainConfig, steps: int) -> tuple[float, float, float, float]:
+    """Train at least ``steps`` steps (whole rollouts); return steps/s, the seconds in
+    rollouts and in updates, and the ms of SB3's update per minibatch."""
     env = VecNormalize(VecMonitor(env), gamma=config.gamma)
     model = PPO("MlpPolicy", env, n_steps=config.n_steps, batch_size=config.batch_size,
                 n_epochs=config.n_epochs, learning_rate=config.learning_rate,
                 policy_kwargs={"net_arch": list(config.net_arch)}, device="cpu", seed=0)
     model.learn(config.n_steps * config.n_envs, callback=thread_phases(config))  # warm-up
+    timer = RolloutTimer()
+    start = model.num_timesteps
     t0 = time.perf_counter()
-    model.learn(steps, reset_num_timesteps=False, callback=thread_phases(config))
-    return steps / (time.perf_counter() - t0)
+    model.learn(steps, reset_num_timesteps=False,
+                callback=CallbackList([thread_phases(config), timer]))
+    wall = time.perf_counter() - t0
+    updates = wall - timer.seconds
+    minibatches = timer.rollouts * config.n_epochs * math.ceil(
+        config.n_steps * env.num_envs / config.batch_size)
+    return ((model.num_timesteps - start) / wall, timer.seconds, updates,
+            1e3 * updates / minibatches)
+
+
+def minibatch_ms(config: TrainConfig, repeats: int = 50) -> tuple[float, float]:
+    """Return the median ms of a fresh policy's forward pass over one minibatch of random
+    normalised observations, and of that pass with a PPO-like loss's backward and the Adam
+    step."""
+    policy = ActorCriticPolicy(
+        gym.spaces.Box(-np.inf, np.inf, (N_OBS,), np.float32),
+        gym.spaces.Box(-1.0, 1.0, (len(ACTION_NAMES),), np.float32),
+        lambda _: config.learning_rate, net_arch=list(config.net_arch))
+    obs = torch.randn(config.batch_size, N_OBS)
+    actions = torch.randn(config.batch_size, len(ACTION_NAMES))
+
+    def forward() -> torch.Tensor:
+        values, log_prob, entropy = policy.evaluate_actions(obs, actions)
+        assert entropy is not None  # a Gaussian policy has one
+        return values.pow(2).mean() - log_prob.mean() - config.ent_coef * entropy.mean()
+
+    def update() -> None:
+        loss = forward()
+        policy.optimizer.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), config.max_grad_norm)
+        policy.optimizer.step()
+
+    medians = []
+    for run in (forward, update):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            run()
+            times.append(time.perf_counter() - t0)
+        medians.append(1e3 * sorted(times)[repeats // 2])
+    return medians[0], medians[1]
 
 
 def main() -> None:
@@ -45,11 +120,18 @@ def main() -> None:
     torch.set_num_threads(config.torch_threads)
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
           f"{platform.python_version()}; {config.n_envs} envs, minibatch {config.batch_size}")
-    fast = rate(DodgeVecEnv(config.n_envs, args.description, nthread=config.nthread),
-                config, args.steps)
-    print(f"batched DodgeVecEnv: {fast:>9,.0f} steps/s")
-    slow = rate(DummyVecEnv([lambda: DodgeEnv(args.description)] * config.n_envs), config,
-                max(args.steps // 4, config.n_steps * config.n_envs))
+    fast, rollouts, updates, per_minibatch = rate(
+        DodgeVecEnv(config.n_envs, args.description, nthread=config.nthread), config,
+        args.steps)
+    print(f"batched DodgeVecEnv: {fast:>9,.0f} steps/s ({rollouts:.1f} s in rollouts, "
+          f"{updates:.1f} s in updates; the updates alone allow "
+          f"{fast * (rollouts + updates) / updates:,.0f} steps/s)")
+    forward, update = minibatch_ms(config)
+    print(f"one minibatch of {config.batch_size}: {per_minibatch:.1f} ms in SB3's update, "
+          f"{update:.1f} ms for the network's forward, backward and Adam step "
+          f"({forward:.1f} ms forward)")
+    slow, *_ = rate(DummyVecEnv([lambda: DodgeEnv(args.description)] * config.n_envs),
+                    config, max(args.steps // 4, config.n_steps * config.n_envs))
     print(f"DummyVecEnv of DodgeEnv: {slow:>9,.0f} steps/s")
     print(f"ratio: {fast / slow:.1f}x")
 
