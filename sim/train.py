@@ -3,7 +3,9 @@
 Read top to bottom: the hyperparameters (``TrainConfig``, one line of meaning each, defaults
 per description in ``sim/configs/train_<description>.yaml``), the callbacks that show and
 log progress, then ``train``, which builds the vector env with observation normalisation,
-runs PPO with periodic checkpoints, and on Ctrl-C saves a checkpoint and stops cleanly.
+clones held-pose demonstrations into the actor where the config asks for them
+(``sim.demonstrations``), runs PPO with periodic checkpoints, and on Ctrl-C saves a
+checkpoint and stops cleanly.
 
 A run directory holds ``model.zip`` (the policy), ``vecnormalize.pkl`` (the observation
 statistics, which ``sim.export`` bakes into the ONNX file), ``checkpoints/``, ``tb/``
@@ -31,6 +33,8 @@ from sim.config import CONFIG_DIR, ConfigError
 from sim.dodge import OUTCOMES
 
 MODEL_FILE, NORMALIZE_FILE, SUMMARY_FILE = "model.zip", "vecnormalize.pkl", "summary.json"
+DEMO_STREAM = 1
+"""Second entropy word of the demonstrations' generator (the first is the run's seed)."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +60,8 @@ class TrainConfig:
     log_std_init: float = -1.0         # initial log std of the Gaussian policy
     norm_reward: bool = True            # scale rewards by a running return std
     checkpoint_every: int = 500_000     # steps between checkpoints
+    demo_throws: int = 0                # throws demonstrated by held poses before PPO (0: none)
+    demo_epochs: int = 40               # passes of cloning over the demonstrations
 
     @classmethod
     def load(cls, path_or_description: str | Path) -> TrainConfig:
@@ -247,7 +253,6 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
             tensorboard_log=str(out / "tb"), verbose=0,
         )
         start = 0
-    callbacks, metrics = _callbacks(config.steps, out, config, start)
     interrupted = False
     # Ctrl-C (SIGINT) checkpoints even where it was inherited ignored (a background run).
     in_main = threading.current_thread() is threading.main_thread()
@@ -255,12 +260,16 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
                           if in_main else None)
     t0 = time.perf_counter()
     try:
-        model.learn(total_timesteps=max(0, config.steps - start), callback=callbacks,
-                    reset_num_timesteps=resume is None, tb_log_name="ppo")
-    except KeyboardInterrupt:
-        interrupted = True
-        metrics.bar.close()
-        save_run(model, out / "checkpoints" / f"step_{model.num_timesteps}_interrupted")
+        # Ctrl-C while demonstrating leaves nothing trained to save: it just stops.
+        demos = _demonstrate(model, env, config, seed) if resume is None else None
+        callbacks, metrics = _callbacks(config.steps, out, config, start)
+        try:
+            model.learn(total_timesteps=max(0, config.steps - start), callback=callbacks,
+                        reset_num_timesteps=resume is None, tb_log_name="ppo")
+        except KeyboardInterrupt:
+            interrupted = True
+            metrics.bar.close()
+            save_run(model, out / "checkpoints" / f"step_{model.num_timesteps}_interrupted")
     finally:
         if in_main:
             signal.signal(signal.SIGINT, previous_interrupt or signal.default_int_handler)
@@ -273,12 +282,32 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
         "steps_per_s": round((model.num_timesteps - start) / max(wall, 1e-9), 1),
         "dodge_rate_last_1000": round(metrics.rate("dodged"), 4),
         "fall_rate_last_1000": round(metrics.rate("fell"), 4),
+        "demonstrations": demos,
         "interrupted": interrupted, "resumed_from": str(resume) if resume else None,
         "source_commit": commit,
         "machine": _machine(),
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int) -> dict[str, Any] | None:
+    """Clone ``config.demo_throws`` held-pose demonstrations into ``model``'s actor
+    (``sim.demonstrations``); return what they were (None: no demonstrations)."""
+    if config.demo_throws <= 0:
+        return None
+    from sim.demonstrations import clone, demonstrate
+
+    task_env = env.unwrapped  # the DodgeVecEnv under the normalisation and the monitor
+    t0 = time.perf_counter()
+    # Their own stream of the run's seed: the simulations draw from seed + i.
+    rng = np.random.default_rng((seed, DEMO_STREAM))
+    demos = demonstrate(task_env.twin, task_env.config, config.demo_throws, rng,
+                        config.nthread)
+    loss = clone(model, demos, config.demo_epochs)
+    return {"throws": demos.tried, "demonstrated": demos.throws,
+            "pairs": len(demos.actions), "clone_mse": round(loss, 5),
+            "time_s": round(time.perf_counter() - t0, 1)}
 
 
 def _machine() -> str:

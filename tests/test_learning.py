@@ -16,7 +16,7 @@ from sim.policy import OnnxPolicy
 from sim.train import TrainConfig, thread_phases, train
 
 SMALL = {"steps": 4096, "n_envs": 16, "n_steps": 64, "batch_size": 512, "n_epochs": 2,
-         "checkpoint_every": 2048, "net_arch": (32, 32)}
+         "checkpoint_every": 2048, "net_arch": (32, 32), "demo_throws": 2}
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +34,7 @@ def test_training_writes_model_statistics_checkpoints_and_summary(run_dir: Path)
                                                                          "step_4096"]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["seed"] == 3 and summary["steps_per_s"] > 0
+    assert summary["demonstrations"]["throws"] == 2
     assert list((run_dir / "tb").glob("*/events.out.tfevents.*"))
 
 
@@ -42,6 +43,7 @@ def test_resume_continues_from_a_checkpoint(run_dir: Path, tmp_path: Path) -> No
     summary = train("rig", config, seed=3, out=tmp_path,
                     resume=run_dir / "checkpoints" / "step_4096")
     assert summary["steps"] == 6144 and summary["steps_this_run"] == 2048
+    assert summary["demonstrations"] is None  # the resumed policy is not cloned again
 
 
 def test_export_matches_the_sb3_policy_and_carries_metadata(run_dir: Path,
@@ -113,7 +115,8 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path: Path) -> None:
 
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "hil.cli", "train", "--steps", "5000000", "--n-envs", "16",
-           "--n-steps", "64", "--batch-size", "512", "--n-epochs", "1", "--out", str(out)]
+           "--n-steps", "64", "--batch-size", "512", "--n-epochs", "1", "--demo-throws", "0",
+           "--out", str(out)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         deadline = time.monotonic() + 120

@@ -18,8 +18,6 @@ the policy's misses that a held pose dodges. Figures and the machine: docs/throw
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import itertools
 import json
 import os
 import platform
@@ -30,42 +28,18 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from sim.actions import ACTION_NAMES
 from sim.config import load_config
+from sim.demonstrations import hold_poses, judged_at_the_pass, pose_grid
 from sim.description import load_description
-from sim.dodge import DODGED, DodgeTask
+from sim.dodge import DodgeTask
 from sim.evaluate import eval_config
 from sim.evaluation_run import EvalRequest, throw_sets
-from sim.throws import Throw, load_scenarios
+from sim.throws import load_scenarios
 from sim.twin import Twin
 
 FIXED = ("neck_yaw",)
 """Joints the grid leaves at neutral (turning the head about the vertical moves no part
 out of a path)."""
-
-
-def pose_grid() -> np.ndarray:
-    """Return the held actions (n_poses, 7): crouch 0 or 1, the others -1, 0 or 1."""
-    levels = [(0.0, 1.0) if name == "crouch" else (0.0,) if name in FIXED else (-1.0, 0.0, 1.0)
-              for name in ACTION_NAMES]
-    return np.array(list(itertools.product(*levels)), dtype=np.float32)
-
-
-def held_outcomes(task: DodgeTask, throw: Throw, poses: np.ndarray) -> np.ndarray:
-    """Return (n_poses,) bool: holding each pose dodges ``throw`` without falling.
-
-    ``task`` has one simulation per pose (``task.n == len(poses)``).
-    """
-    n = len(poses)
-    task.reset(np.arange(n), [throw] * n)
-    dodged = np.zeros(n, dtype=bool)
-    running = np.ones(n, dtype=bool)
-    while running.any():
-        result = task.step(poses)
-        ended = running & (result.terminated | result.truncated)
-        dodged |= ended & (result.outcome == DODGED)
-        running &= ~ended
-    return dodged
 
 
 def main() -> None:
@@ -82,9 +56,8 @@ def main() -> None:
     twin = Twin(desc)
     base = load_config(desc.name)
     # Judged at the pass: no settling afterwards (the pose is released there anyway).
-    config = eval_config(dataclasses.replace(
-        base, episode=dataclasses.replace(base.episode, settle_s=0.0)))
-    poses = pose_grid()
+    config = eval_config(judged_at_the_pass(base))
+    poses = pose_grid(FIXED)
     task = DodgeTask(twin, config, len(poses), nthread=args.nthread)
     request = EvalRequest(desc.name, (), random=args.random, seed=args.seed)
     sets = throw_sets(request, task.sampler, load_scenarios())
@@ -95,7 +68,7 @@ def main() -> None:
     per_set: dict[str, dict[str, object]] = {}
     for name, throws in sets.items():
         t0 = time.perf_counter()
-        counts = np.array([held_outcomes(task, throw, poses).sum()
+        counts = np.array([hold_poses(task, throw, poses).dodged.sum()
                            for throw in tqdm(throws, unit="throw", desc=name, disable=None)])
         dodgeable = counts > 0
         print(f"{name}: dodgeable by a held pose: {dodgeable.sum()} of {len(throws)} "

@@ -1,0 +1,161 @@
+"""Held-pose demonstrations, and cloning them into a PPO policy before it trains.
+
+A shoulder throw from the shoulder's own side is dodged only by a full waist pitch, mostly
+with a crouch, started at the launch; PPO alone rarely finds that manoeuvre, but holding
+the right extreme pose from the launch finds it for most such throws that can be dodged at
+all (``tools/dodge_ceiling.py``). So before PPO trains, each of a number of training
+throws is run against every pose of a grid in one batch, and the dodging pose with the
+best return (the cheapest in the step rewards) is that throw's demonstration: the
+observations before each step of its episode and the held action. The observation
+normalisation starts from the demonstrations' statistics and the actor's mean is fitted to
+them (mean squared error); PPO then trains from there. Figures: policies/MODEL_CARD.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from sim.actions import ACTION_NAMES
+from sim.config import DodgeConfig
+from sim.dodge import DODGED, DodgeTask
+from sim.observation import N_OBS
+from sim.throws import Throw
+from sim.twin import Twin
+
+DEMO_NEUTRAL_JOINTS = ("neck_yaw", "neck_roll")
+"""Joints the demonstrations' grid leaves at neutral (they move no part out of a path
+that the other joints do not): 2 x 3^4 = 162 poses."""
+CLONE_BATCH = 512
+"""Observation-action pairs per cloning step."""
+CLONE_LEARNING_RATE = 1e-3
+"""Adam step size of the cloning (PPO's own optimizer is left untouched)."""
+
+
+def pose_grid(neutral: tuple[str, ...]) -> np.ndarray:
+    """Return held actions (n_poses, 7): the crouch off (0) or full (1), the joints in
+    ``neutral`` at 0, every other at -1, 0 or 1 (its lower limit, neutral, upper limit)."""
+    levels = [(0.0, 1.0) if name == "crouch" else (0.0,) if name in neutral else
+              (-1.0, 0.0, 1.0) for name in ACTION_NAMES]
+    return np.array(list(itertools.product(*levels)), dtype=np.float32)
+
+
+def judged_at_the_pass(config: DodgeConfig) -> DodgeConfig:
+    """Return ``config`` with no settling after a pass: a held pose is judged there."""
+    return dataclasses.replace(config, episode=dataclasses.replace(config.episode,
+                                                                   settle_s=0.0))
+
+
+@dataclass
+class HeldRun:
+    """One throw run against every pose of a grid, held from the launch.
+
+    ``dodged`` (n_poses,) bool: the pose dodged without a fall; ``returns`` (n_poses,): the
+    episode's summed reward; ``lengths`` (n_poses,): its control steps; ``observations``
+    (steps, n_poses, N_OBS): the observation before each step (rows past a pose's length
+    are not its episode's).
+    """
+
+    dodged: np.ndarray
+    returns: np.ndarray
+    lengths: np.ndarray
+    observations: np.ndarray
+
+
+def hold_poses(task: DodgeTask, throw: Throw, poses: np.ndarray) -> HeldRun:
+    """Run ``throw`` against each of ``poses`` (n_poses, 7), one simulation per pose.
+
+    ``task`` has one simulation per pose (``task.n == len(poses)``).
+    """
+    n = len(poses)
+    obs = task.reset(np.arange(n), [throw] * n)
+    dodged = np.zeros(n, dtype=bool)
+    running = np.ones(n, dtype=bool)
+    returns = np.zeros(n)
+    lengths = np.zeros(n, dtype=int)
+    observations = []
+    while running.any():
+        observations.append(obs)
+        result = task.step(poses)
+        returns += np.where(running, result.reward, 0.0)
+        ended = running & (result.terminated | result.truncated)
+        dodged |= ended & (result.outcome == DODGED)
+        lengths[ended] = len(observations)
+        running &= ~ended
+        obs = result.obs
+    return HeldRun(dodged, returns, lengths, np.stack(observations))
+
+
+@dataclass
+class Demonstrations:
+    """Observation-action pairs from held poses: ``observations`` (m, N_OBS) raw,
+    ``actions`` (m, 7); ``throws`` demonstrated of ``tried``."""
+
+    observations: np.ndarray
+    actions: np.ndarray
+    throws: int
+    tried: int
+
+
+def demonstrate(twin: Twin, config: DodgeConfig, count: int, rng: np.random.Generator,
+                nthread: int = 2) -> Demonstrations:
+    """Draw ``count`` training throws from ``rng`` and demonstrate each a held pose dodges.
+
+    Throws no pose of the grid dodges give no demonstration.
+    """
+    poses = pose_grid(DEMO_NEUTRAL_JOINTS)
+    task = DodgeTask(twin, judged_at_the_pass(config), len(poses), nthread=nthread)
+    observations, actions, shown = [], [], 0
+    for throw in tqdm(task.sampler.sample_many(rng, count), desc="demonstrations",
+                      unit="throw", disable=None):
+        run = hold_poses(task, throw, poses)
+        if not run.dodged.any():
+            continue
+        best = int(np.argmax(np.where(run.dodged, run.returns, -np.inf)))
+        steps = run.lengths[best]
+        observations.append(run.observations[:steps, best])
+        actions.append(np.repeat(poses[best][None], steps, axis=0))
+        shown += 1
+    if not observations:
+        return Demonstrations(np.zeros((0, N_OBS)), np.zeros((0, len(ACTION_NAMES))), 0,
+                              count)
+    return Demonstrations(np.concatenate(observations), np.concatenate(actions), shown, count)
+
+
+def clone(model: Any, demos: Demonstrations, epochs: int) -> float:
+    """Fit the actor's mean of SB3 PPO ``model`` to ``demos``; return the last epoch's MSE.
+
+    The model's ``VecNormalize`` statistics are set to the demonstrations' first, so that
+    the actor learns on the observations as PPO will normalise them. The critic, the log
+    std and PPO's optimizer are left as they are. Uses torch's global generator (seeded by
+    PPO) for the order of the pairs.
+    """
+    import torch
+
+    if not len(demos.observations):
+        return float("nan")
+    normalize = model.get_vec_normalize_env()
+    stats = normalize.obs_rms
+    stats.mean = demos.observations.mean(axis=0)
+    stats.var = demos.observations.var(axis=0)
+    stats.count = float(len(demos.observations))
+    x = torch.as_tensor(normalize.normalize_obs(demos.observations), dtype=torch.float32)
+    y = torch.as_tensor(demos.actions, dtype=torch.float32)
+    policy = model.policy
+    actor = torch.nn.Sequential(policy.mlp_extractor.policy_net, policy.action_net)
+    optimizer = torch.optim.Adam(actor.parameters(), lr=CLONE_LEARNING_RATE)
+    loss_sum = float("nan")
+    for _ in range(epochs):
+        loss_sum = 0.0
+        for rows in torch.randperm(len(x)).split(CLONE_BATCH):
+            loss = torch.nn.functional.mse_loss(actor(x[rows]), y[rows])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            loss_sum += loss.item() * len(rows)
+    return loss_sum / len(x)
