@@ -10,14 +10,14 @@ throws:
   # pelvis and lower torso cannot leave a sphere's path (feet fixed, hips only bend), and
   # the forearms hang at the height of the waist joint, which barely moves them.
   target_parts: [head, chest, left_shoulder, right_shoulder]
-rewards:                        # the paper's (sim/rewards.py)
+rewards:                        # the paper's terms (sim/rewards.py); two weights differ
   crouch_scale: 3.0
   torso_scale: 1.0
   neck_scale: 0.5
   com_scale: 1.0
-  step_weight: 1.0
-  hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall (-5), so falling never pays
-  fall: -5.0
+  step_weight: 0.25   # the paper's 1 prices the side-shoulder dodge out (policies/MODEL_CARD.md)
+  hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall, so falling never pays
+  fall: -10.0         # the paper's -5; cheaper steps let longer dodges risk falls
   dodge: 5.0
 episode:
   launch_delay_s: [0.0, 0.0]    # thrown at once: the body holds neutral until it flies anyway
