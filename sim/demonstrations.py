@@ -110,7 +110,9 @@ def demonstrate(twin: Twin, config: DodgeConfig, count: int, rng: np.random.Gene
     """
     poses = pose_grid(DEMO_NEUTRAL_JOINTS)
     task = DodgeTask(twin, judged_at_the_pass(config), len(poses), nthread=nthread)
-    observations, actions, shown = [], [], 0
+    observations = [np.zeros((0, N_OBS), dtype=np.float32)]  # the observations' dtype
+    actions = [np.zeros((0, len(ACTION_NAMES)), dtype=np.float32)]
+    shown = 0
     for throw in tqdm(task.sampler.sample_many(rng, count), desc="demonstrations",
                       unit="throw", disable=None):
         run = hold_poses(task, throw, poses)
@@ -121,9 +123,6 @@ def demonstrate(twin: Twin, config: DodgeConfig, count: int, rng: np.random.Gene
         observations.append(run.observations[:steps, best])
         actions.append(np.repeat(poses[best][None], steps, axis=0))
         shown += 1
-    if not observations:
-        return Demonstrations(np.zeros((0, N_OBS)), np.zeros((0, len(ACTION_NAMES))), 0,
-                              count)
     return Demonstrations(np.concatenate(observations), np.concatenate(actions), shown, count)
 
 

@@ -55,7 +55,6 @@ def main() -> None:
     desc = load_description(args.description)
     twin = Twin(desc)
     base = load_config(desc.name)
-    # Judged at the pass: no settling afterwards (the pose is released there anyway).
     config = eval_config(judged_at_the_pass(base))
     poses = pose_grid(FIXED)
     task = DodgeTask(twin, config, len(poses), nthread=args.nthread)
