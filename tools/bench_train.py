@@ -21,17 +21,13 @@ import platform
 import time
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
 
-from sim.actions import ACTION_NAMES
 from sim.env import DodgeEnv
-from sim.observation import N_OBS
 from sim.train import TrainConfig, thread_phases
 from sim.vec_env import DodgeVecEnv
 
@@ -77,16 +73,14 @@ def rate(env: Any, config: TrainConfig, steps: int) -> tuple[float, float, float
             1e3 * updates / minibatches)
 
 
-def minibatch_ms(config: TrainConfig, repeats: int = 50) -> tuple[float, float]:
-    """Return the median ms of a fresh policy's forward pass over one minibatch of random
-    normalised observations, and of that pass with a PPO-like loss's backward and the Adam
-    step."""
-    policy = ActorCriticPolicy(
-        gym.spaces.Box(-np.inf, np.inf, (N_OBS,), np.float32),
-        gym.spaces.Box(-1.0, 1.0, (len(ACTION_NAMES),), np.float32),
-        lambda _: config.learning_rate, net_arch=list(config.net_arch))
-    obs = torch.randn(config.batch_size, N_OBS)
-    actions = torch.randn(config.batch_size, len(ACTION_NAMES))
+def minibatch_ms(env: Any, config: TrainConfig, repeats: int = 50) -> tuple[float, float]:
+    """Return the median ms of a fresh policy for ``env``'s spaces: its forward pass over one
+    minibatch of random normalised observations, and that pass with a PPO-like loss's
+    backward and the Adam step."""
+    policy = ActorCriticPolicy(env.observation_space, env.action_space,
+                               lambda _: config.learning_rate, net_arch=list(config.net_arch))
+    obs = torch.randn(config.batch_size, *env.observation_space.shape)
+    actions = torch.randn(config.batch_size, *env.action_space.shape)
 
     def forward() -> torch.Tensor:
         values, log_prob, entropy = policy.evaluate_actions(obs, actions)
@@ -120,13 +114,12 @@ def main() -> None:
     torch.set_num_threads(config.torch_threads)
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
           f"{platform.python_version()}; {config.n_envs} envs, minibatch {config.batch_size}")
-    fast, rollouts, updates, per_minibatch = rate(
-        DodgeVecEnv(config.n_envs, args.description, nthread=config.nthread), config,
-        args.steps)
+    batched = DodgeVecEnv(config.n_envs, args.description, nthread=config.nthread)
+    fast, rollouts, updates, per_minibatch = rate(batched, config, args.steps)
     print(f"batched DodgeVecEnv: {fast:>9,.0f} steps/s ({rollouts:.1f} s in rollouts, "
           f"{updates:.1f} s in updates; the updates alone allow "
           f"{fast * (rollouts + updates) / updates:,.0f} steps/s)")
-    forward, update = minibatch_ms(config)
+    forward, update = minibatch_ms(batched, config)
     print(f"one minibatch of {config.batch_size}: {per_minibatch:.1f} ms in SB3's update, "
           f"{update:.1f} ms for the network's forward, backward and Adam step "
           f"({forward:.1f} ms forward)")
