@@ -1,5 +1,5 @@
 # PPO settings for `hil train --description human` (meanings: sim/train.py, TrainConfig).
-steps: 8000000
+steps: 6000000
 n_envs: 256
 nthread: 2
 torch_threads: 2
