@@ -15,6 +15,6 @@ ent_coef: 0.01
 vf_coef: 0.5
 max_grad_norm: 0.5
 net_arch: [128, 128]
-log_std_init: -2.0
+log_std_init: -1.0
 norm_reward: true
 checkpoint_every: 500000
