@@ -3,9 +3,10 @@
 Per throw: the outcome (dodged, hit with the part hit, fell, timeout), the time to the
 closest approach, the clearance (closest gap between the sphere and any part, m; negative
 for a hit), the effort (total joint travel, rad), the peak joint speed as a fraction of
-its limit, the RMS jerk (rad/s³) and the time to return to the neutral pose after a
-dodge. The summary: dodge rate with a 95% Wilson interval, hits by part, a
-vulnerability-weighted hit score, balance failures, mean effort, and the motion variety
+its limit and how long any joint moved faster than its limit (s), the RMS jerk (rad/s³)
+and the time to return to the neutral pose after a dodge. The summary: dodge rate with a
+95% Wilson interval, hits by part, a vulnerability-weighted hit score, balance failures,
+mean effort, peak speed and time over the speed limit, and the motion variety
 (the paper's fifth criterion: spread of joint trajectories over near-identical throws).
 
 Evaluation episodes launch the sphere 0.1 s after the start; after a dodge they run on for
@@ -48,6 +49,7 @@ class ThrowResult:
     clearance_m: float
     effort_rad: float
     peak_speed_fraction: float
+    over_speed_s: float
     jerk_rms_rad_s3: float
     return_time_s: float | None
     scenario: int | None = None
@@ -92,7 +94,7 @@ def _run_chunk(twin: Twin, config: DodgeConfig, policy: Policy, throws: list[Thr
     obs = task.reset(np.arange(n), list(throws))
     dt = task.dt
     q = [task.qpos[:, twin.joint_qpos].copy()]
-    peak = np.zeros(n)
+    speed = [np.zeros((n, twin.n_joints))]  # |joint velocity| / its limit; at rest at reset
     closest_gap = np.full(n, np.inf)
     closest_step = np.zeros(n, dtype=int)
     passed_step = np.full(n, -1)
@@ -112,8 +114,7 @@ def _run_chunk(twin: Twin, config: DodgeConfig, policy: Policy, throws: list[Thr
         step += 1
         obs = result.obs
         q.append(task.qpos[:, twin.joint_qpos].copy())
-        speed = np.abs(task.qvel[:, twin.joint_dof]) / twin.desc.max_speed
-        peak = np.where(running, np.maximum(peak, speed.max(axis=1)), peak)
+        speed.append(np.abs(task.qvel[:, twin.joint_dof]) / twin.desc.max_speed)
         gap = np.where(task.launched & (passed_step < 0), task.last_gap, np.inf)
         closer = running & (gap < closest_gap)
         closest_gap[closer], closest_step[closer] = gap[closer], step
@@ -129,15 +130,19 @@ def _run_chunk(twin: Twin, config: DodgeConfig, policy: Policy, throws: list[Thr
         done_step[finished] = step
         running &= ~finished
     trajectory = np.stack(q, axis=1)  # (n, steps + 1, n_joints)
+    speeds = np.stack(speed, axis=1)
     return [_measure(twin, task, throws[i], offset + i, trajectory[i, :done_step[i] + 1],
-                     OUTCOMES[outcome[i]], int(hit_part[i]), float(clearance[i]),
-                     (closest_step[i] - task.launch_step[i]) * dt, float(peak[i]),
+                     speeds[i, :done_step[i] + 1], OUTCOMES[outcome[i]], int(hit_part[i]),
+                     float(clearance[i]), (closest_step[i] - task.launch_step[i]) * dt,
                      int(passed_step[i]), dt) for i in range(n)]
 
 
 def _measure(twin: Twin, task: DodgeTask, throw: Throw, index: int, traj: np.ndarray,
-             outcome: str, hit_part: int, clearance: float, closest_s: float, peak: float,
-             passed_step: int, dt: float) -> ThrowResult:
+             speed: np.ndarray, outcome: str, hit_part: int, clearance: float,
+             closest_s: float, passed_step: int, dt: float) -> ThrowResult:
+    """Measure one episode from its joint positions ``traj`` (steps + 1, n_joints) rad and
+    joint speeds ``speed`` (steps + 1, n_joints) as fractions of their limits, both sampled
+    at the start and after every control step of ``dt`` s."""
     effort = float(np.abs(np.diff(traj, axis=0)).sum())
     jerk = np.diff(traj, n=3, axis=0) / dt**3 if len(traj) > 3 else np.zeros((1, traj.shape[1]))
     back: float | None = None
@@ -150,7 +155,8 @@ def _measure(twin: Twin, task: DodgeTask, throw: Throw, index: int, traj: np.nda
         index=index, target=throw.target, side=throw.side, outcome=outcome,
         hit_part=twin.shapes.names[hit_part] if hit_part >= 0 else "",
         time_to_closest_s=round(closest_s, 4), clearance_m=round(clearance, 5),
-        effort_rad=round(effort, 5), peak_speed_fraction=round(peak, 4),
+        effort_rad=round(effort, 5), peak_speed_fraction=round(float(speed.max()), 4),
+        over_speed_s=round(float((speed > 1.0).any(axis=1).sum() * dt), 4),
         jerk_rms_rad_s3=round(float(np.sqrt(np.mean(jerk**2))), 3), return_time_s=back,
         trajectory=traj,
     )
@@ -189,6 +195,7 @@ def summarize(results: list[ThrowResult], twin: Twin) -> dict[str, Any]:
         "mean_peak_speed_fraction": round(float(np.mean([r.peak_speed_fraction
                                                          for r in results])), 4),
         "over_speed_limit": sum(r.peak_speed_fraction > 1.0 for r in results),
+        "mean_over_speed_s": round(float(np.mean([r.over_speed_s for r in results])), 4),
         "mean_jerk_rms_rad_s3": round(float(np.mean([r.jerk_rms_rad_s3 for r in results])), 2),
         "median_clearance_dodged_m": (round(float(np.median([r.clearance_m for r in dodges])), 4)
                                       if dodges else None),

@@ -137,6 +137,7 @@ _ROWS = (("dodge_rate", "dodge rate"), ("dodge_rate_ci95", "  95% interval"),
          ("hit_score", "hit score (vulnerability-weighted)"),
          ("balance_failures", "balance failures"), ("mean_effort_rad", "effort (rad)"),
          ("mean_peak_speed_fraction", "peak speed / limit"),
+         ("mean_over_speed_s", "time over speed limit (s)"),
          ("mean_return_time_s", "return to neutral (s)"))
 
 

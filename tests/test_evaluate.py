@@ -20,7 +20,7 @@ from sim.twin import Twin
 THROW = Throw((2.0, 0.0, 0.9), (-5.0, 0.0, 2.0), 0.05, target="head", side="front")
 
 
-def test_effort_jerk_and_return_time_of_a_hand_made_trajectory(rig: Twin) -> None:
+def test_effort_speed_jerk_and_return_time_of_a_hand_made_trajectory(rig: Twin) -> None:
     dt = 0.02
     steps = 40
     traj = np.tile(rig.still_q, (steps, 1))
@@ -28,9 +28,16 @@ def test_effort_jerk_and_return_time_of_a_hand_made_trajectory(rig: Twin) -> Non
     roll = rig.desc.joint_names.index("waist_roll")
     traj[1:11, roll] += 0.02 * np.arange(1, 11)
     traj[11:25, roll] += 0.2
+    # speeds as fractions of the limits: the waist roll at 1.1 of its limit for steps 3-5,
+    # the neck yaw exactly at its limit (not over) for step 6
+    speed = np.zeros_like(traj)
+    speed[3:6, roll] = 1.1
+    speed[6, rig.desc.joint_names.index("neck_yaw")] = 1.0
     task = DodgeTask(rig, load_config("rig"), 1)
-    result = _measure(rig, task, THROW, 0, traj, "dodged", -1, 0.05, 0.3, 0.8,
+    result = _measure(rig, task, THROW, 0, traj, speed, "dodged", -1, 0.05, 0.3,
                       passed_step=20, dt=dt)
+    assert result.peak_speed_fraction == pytest.approx(1.1)
+    assert result.over_speed_s == pytest.approx(3 * dt)
     assert result.effort_rad == pytest.approx(0.4)
     assert result.return_time_s == pytest.approx(5 * dt)  # back at step 25
     # third difference is non-zero only around the kinks: constant velocity has no jerk
@@ -39,7 +46,8 @@ def test_effort_jerk_and_return_time_of_a_hand_made_trajectory(rig: Twin) -> Non
 
 
 def _result(outcome: str, part: str = "", clearance: float = 0.1) -> ThrowResult:
-    return ThrowResult(0, "head", "front", outcome, part, 0.3, clearance, 1.0, 0.5, 10.0, None)
+    return ThrowResult(0, "head", "front", outcome, part, 0.3, clearance, 1.0, 0.5, 0.0, 10.0,
+                       None)
 
 
 def test_summary_counts_and_vulnerability_weighted_score(rig: Twin) -> None:
