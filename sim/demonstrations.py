@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm import tqdm
@@ -28,6 +29,9 @@ from sim.observation import N_OBS
 from sim.progress import ProgressLines
 from sim.throws import Throw, ThrowSampler
 from sim.twin import Twin
+
+if TYPE_CHECKING:
+    from sim.planner import PlannerPolicy
 
 DEMO_NEUTRAL_JOINTS = ("neck_yaw", "neck_roll")
 """Joints the demonstrations' grid leaves at neutral (they move no part out of a path
@@ -104,6 +108,12 @@ class Demonstrations:
     throws: int
     tried: int
 
+    def joined(self, other: Demonstrations) -> Demonstrations:
+        """Return these pairs and ``other``'s together."""
+        return Demonstrations(np.concatenate([self.observations, other.observations]),
+                              np.concatenate([self.actions, other.actions]),
+                              self.throws + other.throws, self.tried + other.tried)
+
 
 def demonstrate(twin: Twin, config: DodgeConfig, count: int, rng: np.random.Generator,
                 nthread: int = 2) -> Demonstrations:
@@ -133,17 +143,26 @@ def demonstrate(twin: Twin, config: DodgeConfig, count: int, rng: np.random.Gene
 
 
 def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
-                           rng: np.random.Generator, nthread: int = 2) -> Demonstrations:
+                           rng: np.random.Generator, nthread: int = 2,
+                           student: Callable[[np.ndarray], np.ndarray] | None = None,
+                           planner: PlannerPolicy | None = None) -> Demonstrations:
     """Draw ``count`` training throws from ``rng`` and record the planner on each.
 
     The planner (``sim.planner``) is the model-based reference: it steers, tick by tick,
     to the cheapest pose that clears the predicted path, stays still for a sphere that
     would miss, and lets go once the sphere has passed. Every tick of every episode is a
     pair, the ones it does not dodge too (its best effort, where no pose clears).
-    """
-    from sim.planner import PlannerPolicy  # builds its candidates: imported when asked for
 
-    planner = PlannerPolicy(twin)
+    With a ``student`` (raw observations (n, N_OBS) to actions (n, 7)) the student drives
+    and the planner only labels what it would do in the student's states (DAgger: the
+    student then learns to recover from its own mistakes, which the planner's own
+    episodes never show). ``throws`` then counts the student's dodges. ``planner``
+    reuses one already built (building its candidates takes seconds).
+    """
+    if planner is None:
+        from sim.planner import PlannerPolicy  # builds its candidates: imported when asked
+
+        planner = PlannerPolicy(twin)
     still = twin.still_pose
     sampler = ThrowSampler(config.throws, twin.shapes, (still.part_centers, still.part_rotations))
     throws = sampler.sample_many(rng, count)
@@ -161,7 +180,7 @@ def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
                 action = planner(obs)
                 observations.append(obs[running])
                 actions.append(action[running])
-                result = task.step(action)
+                result = task.step(action if student is None else student(obs))
                 ended = running & (result.terminated | result.truncated)
                 dodged += int((ended & (result.outcome == DODGED)).sum())
                 running &= ~ended
@@ -172,35 +191,70 @@ def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
                           len(throws))
 
 
-def clone(model: Any, demos: Demonstrations, epochs: int) -> float:
-    """Fit the actor's mean of SB3 PPO ``model`` to ``demos``; return the last epoch's MSE.
+class Cloning:
+    """Fits the actor's mean of SB3 PPO ``model`` to ``demos`` (mean squared error), a
+    minibatch at a time, with its own Adam (PPO's optimizer, the critic and the log std
+    are left as they are).
+
+    Each minibatch is normalised with the model's ``VecNormalize`` statistics of the
+    moment, so cloning can go on between PPO's updates while those statistics move.
+    Uses torch's global generator (seeded by PPO) to draw the pairs.
+    """
+
+    def __init__(self, model: Any, demos: Demonstrations) -> None:
+        import torch
+
+        self.normalize = model.get_vec_normalize_env()
+        self.observations = demos.observations
+        self.actions = torch.as_tensor(demos.actions, dtype=torch.float32)
+        policy = model.policy
+        self.actor = torch.nn.Sequential(policy.mlp_extractor.policy_net, policy.action_net)
+        self.optimizer = torch.optim.Adam(self.actor.parameters(), lr=CLONE_LEARNING_RATE)
+
+    def fit(self, rows: Any) -> float:
+        """Take one gradient step on the pairs ``rows`` (a torch index); return its MSE."""
+        import torch
+
+        x = torch.as_tensor(self.normalize.normalize_obs(self.observations[rows.numpy()]),
+                            dtype=torch.float32)
+        loss = torch.nn.functional.mse_loss(self.actor(x), self.actions[rows])
+        self.optimizer.zero_grad()
+        loss.backward()
+        self.optimizer.step()
+        return float(loss.item())
+
+    def epoch(self) -> float:
+        """Pass once over every pair in a random order; return the pass's mean MSE."""
+        import torch
+
+        total = 0.0
+        for rows in torch.randperm(len(self.actions)).split(CLONE_BATCH):
+            total += self.fit(rows) * len(rows)
+        return total / len(self.actions)
+
+    def minibatches(self, count: int) -> None:
+        """Take ``count`` steps on minibatches drawn with replacement."""
+        import torch
+
+        for _ in range(count):
+            self.fit(torch.randint(len(self.actions), (CLONE_BATCH,)))
+
+
+def clone(model: Any, demos: Demonstrations, epochs: int) -> tuple[float, Cloning | None]:
+    """Fit the actor's mean of SB3 PPO ``model`` to ``demos`` for ``epochs`` passes; return
+    the last pass's MSE and the ``Cloning`` (None: no pairs), which can go on fitting.
 
     The model's ``VecNormalize`` statistics are set to the demonstrations' first, so that
-    the actor learns on the observations as PPO will normalise them. The critic, the log
-    std and PPO's optimizer are left as they are. Uses torch's global generator (seeded by
-    PPO) for the order of the pairs.
+    the actor learns on the observations as PPO will normalise them.
     """
-    import torch
-
     if not len(demos.observations):
-        return float("nan")
-    normalize = model.get_vec_normalize_env()
-    stats = normalize.obs_rms
+        return float("nan"), None
+    stats = model.get_vec_normalize_env().obs_rms
     stats.mean = demos.observations.mean(axis=0)
     stats.var = demos.observations.var(axis=0)
     stats.count = float(len(demos.observations))
-    x = torch.as_tensor(normalize.normalize_obs(demos.observations), dtype=torch.float32)
-    y = torch.as_tensor(demos.actions, dtype=torch.float32)
-    policy = model.policy
-    actor = torch.nn.Sequential(policy.mlp_extractor.policy_net, policy.action_net)
-    optimizer = torch.optim.Adam(actor.parameters(), lr=CLONE_LEARNING_RATE)
-    loss_sum = float("nan")
+    cloning = Cloning(model, demos)
+    loss = float("nan")
     for _ in range(epochs):
-        loss_sum = 0.0
-        for rows in torch.randperm(len(x)).split(CLONE_BATCH):
-            loss = torch.nn.functional.mse_loss(actor(x[rows]), y[rows])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            loss_sum += loss.item() * len(rows)
-    return loss_sum / len(x)
+        loss = cloning.epoch()
+    return loss, cloning

@@ -24,7 +24,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -34,6 +34,9 @@ from sim.dodge import OUTCOMES
 from sim.perturbation import Randomization
 from sim.progress import ProgressLines
 from sim.yamlfile import build_dataclass, load_yaml
+
+if TYPE_CHECKING:
+    from sim.demonstrations import Cloning
 
 MODEL_FILE, NORMALIZE_FILE, SUMMARY_FILE = "model.zip", "vecnormalize.pkl", "summary.json"
 DEMO_STREAM = 1
@@ -72,6 +75,9 @@ class TrainConfig:
     demo_throws: int = 0                # throws demonstrated before PPO (0: none)
     demo_epochs: int = 40               # passes of cloning over the demonstrations
     demo_teacher: str = "held_poses"    # held_poses or planner: who demonstrates
+    demo_rounds: int = 1                # planner only: rounds after the 1st, the student drives
+    guide_minibatches: int = 0          # cloning steps on the demonstrations per PPO update
+    guide_fraction: float = 0.5         # share of the run over which those decay to none
     randomization: Randomization = field(default_factory=Randomization)  # per episode (YAML)
 
     def __post_init__(self) -> None:
@@ -80,11 +86,17 @@ class TrainConfig:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name}: must be > 0, got {getattr(self, name)}")
-        if self.demo_throws < 0 or self.demo_epochs < 0:
-            raise ConfigError("demo_throws and demo_epochs: must be >= 0")
+        if self.demo_throws < 0 or self.demo_epochs < 0 or self.guide_minibatches < 0:
+            raise ConfigError("demo_throws, demo_epochs and guide_minibatches: must be >= 0")
+        if not 0.0 < self.guide_fraction <= 1.0:
+            raise ConfigError(f"guide_fraction: must be in (0, 1], got {self.guide_fraction}")
         if self.demo_teacher not in DEMO_TEACHERS:
             raise ConfigError(f"demo_teacher: {self.demo_teacher!r}; use one of "
                               f"{', '.join(DEMO_TEACHERS)}")
+        if self.demo_rounds < 1 or (self.demo_rounds > 1 and self.demo_teacher != "planner"):
+            raise ConfigError(f"demo_rounds: {self.demo_rounds}; must be >= 1, and more than "
+                              "1 only with demo_teacher: planner (a held pose cannot label "
+                              "the states the student reaches)")
         if not self.net_arch or min(self.net_arch) <= 0:
             raise ConfigError(f"net_arch: expected layer sizes > 0, got {self.net_arch}")
 
@@ -171,9 +183,34 @@ def thread_phases(config: TrainConfig) -> Any:
     return ThreadPhases()
 
 
-def _callbacks(total_steps: int, out: Path, config: TrainConfig, start_steps: int) -> Any:
-    """Return SB3 callbacks: thread phases, a progress bar, TensorBoard task metrics and
-    checkpoints."""
+def guidance(cloning: Cloning, config: TrainConfig) -> Any:
+    """Return an SB3 callback that, before each rollout, clones the demonstrations for
+    ``guide_minibatches`` steps, fewer as the run goes on, none after ``guide_fraction``
+    of its steps.
+
+    PPO alone drifts from what the demonstrations taught while its critic is still
+    learning (a cloned planner lost half its dodges in the first million steps); kept
+    close to the teacher at first, the policy improves on it instead (the demonstration
+    term of DAPG, Rajeswaran et al. 2018, as alternating steps). Before the rollout, not
+    after: the rollout's log-probabilities are then those of the policy PPO updates.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Guidance(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            left = 1.0 - self.num_timesteps / (config.guide_fraction * config.steps)
+            cloning.minibatches(round(config.guide_minibatches * max(0.0, left)))
+
+        def _on_step(self) -> bool:
+            return True
+
+    return Guidance()
+
+
+def _callbacks(total_steps: int, out: Path, config: TrainConfig, start_steps: int,
+               cloning: Cloning | None) -> Any:
+    """Return SB3 callbacks: thread phases, guidance by the demonstrations (where there
+    are some), a progress bar, TensorBoard task metrics and checkpoints."""
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
     from tqdm import tqdm
 
@@ -238,7 +275,8 @@ def _callbacks(total_steps: int, out: Path, config: TrainConfig, start_steps: in
             return True
 
     metrics = TaskMetrics()
-    return CallbackList([thread_phases(config), metrics, Checkpoints()]), metrics
+    guided = [guidance(cloning, config)] if cloning and config.guide_minibatches else []
+    return CallbackList([thread_phases(config), *guided, metrics, Checkpoints()]), metrics
 
 
 def save_run(model: Any, folder: Path) -> None:
@@ -300,8 +338,9 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
     t0 = time.perf_counter()
     try:
         # Ctrl-C while demonstrating leaves nothing trained to save: it just stops.
-        demos = _demonstrate(model, env, config, seed) if resume is None else None
-        callbacks, metrics = _callbacks(config.steps, out, config, start)
+        demos, cloning = (_demonstrate(model, env, config, seed) if resume is None
+                          else (None, None))
+        callbacks, metrics = _callbacks(config.steps, out, config, start, cloning)
         try:
             model.learn(total_timesteps=max(0, config.steps - start), callback=callbacks,
                         reset_num_timesteps=resume is None, tb_log_name="ppo")
@@ -330,23 +369,56 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
     return summary
 
 
-def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int) -> dict[str, Any] | None:
+def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
+                 ) -> tuple[dict[str, Any] | None, Cloning | None]:
     """Clone ``config.demo_throws`` demonstrations of ``config.demo_teacher`` into
-    ``model``'s actor (``sim.demonstrations``); return what they were (None: none)."""
+    ``model``'s actor (``sim.demonstrations``); return what they were and the cloning,
+    which PPO's guidance goes on with (None, None: no demonstrations).
+
+    With the planner and ``demo_rounds`` > 1, each later round lets the cloned student
+    drive ``demo_throws`` new throws while the planner labels its states, and clones the
+    aggregate again (DAgger).
+    """
     if config.demonstrations <= 0:
-        return None
+        return None, None
     from sim.demonstrations import clone, demonstrate, planner_demonstrations
+    from sim.planner import PlannerPolicy
 
     task_env = env.unwrapped  # the DodgeVecEnv under the normalisation and the monitor
+    twin, task_config = task_env.twin, task_env.config
     t0 = time.perf_counter()
     # Their own stream of the run's seed: the simulations draw from seed + i.
     rng = np.random.default_rng((seed, DEMO_STREAM))
-    teach = planner_demonstrations if config.demo_teacher == "planner" else demonstrate
-    demos = teach(task_env.twin, task_env.config, config.demonstrations, rng, config.nthread)
-    loss = clone(model, demos, config.demo_epochs)
+    if config.demo_teacher == "held_poses":
+        demos = demonstrate(twin, task_config, config.demonstrations, rng, config.nthread)
+        rounds = [demos.throws / max(1, demos.tried)]
+    else:
+        planner = PlannerPolicy(twin)
+        demos = planner_demonstrations(twin, task_config, config.demonstrations, rng,
+                                       config.nthread, planner=planner)
+        rounds = [demos.throws / max(1, demos.tried)]
+    loss, cloning = clone(model, demos, config.demo_epochs)
+    for _ in range(1, config.demo_rounds):
+        more = planner_demonstrations(twin, task_config, config.demonstrations, rng,
+                                      config.nthread, student=student_of(model),
+                                      planner=planner)
+        rounds.append(more.throws / max(1, more.tried))
+        demos = demos.joined(more)
+        loss, cloning = clone(model, demos, config.demo_epochs)
     return {"teacher": config.demo_teacher, "throws": demos.tried, "demonstrated": demos.throws,
             "pairs": len(demos.actions), "clone_mse": round(loss, 5),
-            "time_s": round(time.perf_counter() - t0, 1)}
+            "dodge_rate_per_round": [round(r, 4) for r in rounds],
+            "time_s": round(time.perf_counter() - t0, 1)}, cloning
+
+
+def student_of(model: Any) -> Any:
+    """Return SB3 ``model``'s deterministic actor on raw observations (n, N_OBS) -> (n, 7)."""
+    normalize = model.get_vec_normalize_env()
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return model.predict(normalize.normalize_obs(obs), deterministic=True)[0]
+
+    return act
 
 
 def _machine() -> str:
