@@ -80,7 +80,7 @@ def test_cloning_fits_the_actor_and_takes_the_demonstrations_statistics(twin: Tw
         return float(((mean.numpy() - demos.actions) ** 2).mean())
 
     before = error()
-    final = clone(model, demos, epochs=150)
+    final, _ = clone(model, demos, epochs=150)
     assert np.allclose(normalize.obs_rms.mean, demos.observations.mean(axis=0))
     assert final == pytest.approx(error(), rel=0.5)
     assert error() < 0.2 * before
