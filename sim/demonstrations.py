@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
+from sim.action_levels import COUNTS, nearest_levels
 from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig
 from sim.dodge import DODGED, DodgeTask
@@ -192,9 +193,9 @@ def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
 
 
 class Cloning:
-    """Fits the actor's mean of SB3 PPO ``model`` to ``demos`` (mean squared error), a
-    minibatch at a time, with its own Adam (PPO's optimizer, the critic and the log std
-    are left as they are).
+    """Fits the actor of SB3 PPO ``model`` to ``demos`` (its mean by squared error, or with
+    level actions its choices by cross-entropy), a minibatch at a time, with its own Adam
+    (PPO's optimizer, the critic and the log std are left as they are).
 
     Each minibatch is normalised with the model's ``VecNormalize`` statistics of the
     moment, so cloning can go on between PPO's updates while those statistics move.
@@ -203,28 +204,40 @@ class Cloning:
 
     def __init__(self, model: Any, demos: Demonstrations) -> None:
         import torch
+        from gymnasium.spaces import MultiDiscrete
 
         self.normalize = model.get_vec_normalize_env()
         self.observations = demos.observations
-        self.actions = torch.as_tensor(demos.actions, dtype=torch.float32)
+        self.levels = isinstance(model.action_space, MultiDiscrete)
+        self.actions = (torch.as_tensor(nearest_levels(demos.actions)) if self.levels
+                        else torch.as_tensor(demos.actions, dtype=torch.float32))
         policy = model.policy
         self.actor = torch.nn.Sequential(policy.mlp_extractor.policy_net, policy.action_net)
         self.optimizer = torch.optim.Adam(self.actor.parameters(), lr=CLONE_LEARNING_RATE)
 
     def fit(self, rows: Any) -> float:
-        """Take one gradient step on the pairs ``rows`` (a torch index); return its MSE."""
+        """Take one gradient step on the pairs ``rows`` (a torch index); return its loss:
+        the MSE of the actions, or with levels the summed cross-entropy of the actions'
+        level choices (the actor's output is then their logits, one block per action)."""
         import torch
+        from torch.nn.functional import cross_entropy, mse_loss
 
         x = torch.as_tensor(self.normalize.normalize_obs(self.observations[rows.numpy()]),
                             dtype=torch.float32)
-        loss = torch.nn.functional.mse_loss(self.actor(x), self.actions[rows])
+        out, target = self.actor(x), self.actions[rows]
+        if self.levels:
+            blocks = out.split(list(COUNTS), dim=1)
+            loss = sum((cross_entropy(logits, target[:, k]) for k, logits in enumerate(blocks)),
+                       torch.zeros(()))
+        else:
+            loss = mse_loss(out, target)
         self.optimizer.zero_grad()
         loss.backward()
         self.optimizer.step()
         return float(loss.item())
 
     def epoch(self) -> float:
-        """Pass once over every pair in a random order; return the pass's mean MSE."""
+        """Pass once over every pair in a random order; return the pass's mean loss."""
         import torch
 
         total = 0.0

@@ -2,7 +2,8 @@
 
 The graph takes raw observations ``obs`` (batch, N_OBS) float32 and returns ``action``
 (batch, 7) in [-1, 1] and ``joint_targets`` (batch, n_joints) rad: the VecNormalize
-statistics (with their clip), the policy's deterministic action, the clip to [-1, 1] and
+statistics (with their clip), the policy's deterministic action (for a policy of level
+actions, ``sim.action_levels``, each action's most likely level), the clip to [-1, 1] and
 the mapping to joint targets (``sim.actions``) are all inside, so the runtime needs only
 onnxruntime and the file.
 
@@ -28,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.action_levels import COUNTS, LEVELS, level_values
 from sim.actions import ACTION_NAMES, ActionMap
 from sim.description import Description
 from sim.observation import N_OBS, OBSERVATION_NAMES
@@ -89,6 +91,7 @@ def _policy_module(model: Any, obs_mean: np.ndarray, obs_var: np.ndarray, clip_o
                    epsilon: float, actions: ActionMap) -> Any:
     """Return a torch module: raw observation -> (action, joint targets)."""
     import torch
+    from gymnasium.spaces import MultiDiscrete
 
     class ExportedPolicy(torch.nn.Module):
         mean: torch.Tensor
@@ -116,10 +119,18 @@ def _policy_module(model: Any, obs_mean: np.ndarray, obs_var: np.ndarray, clip_o
             place[np.arange(len(actions.upper_index)), actions.upper_index] = 1.0
             self.register_buffer("place", torch.as_tensor(place, dtype=f32))
             self.clip_obs = clip_obs
+            self.levels = isinstance(model.action_space, MultiDiscrete)
+            self.level_values = [torch.tensor(values, dtype=f32) for values in LEVELS]
 
         def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
             x = torch.clamp((obs - self.mean) / self.std, -self.clip_obs, self.clip_obs)
-            action = torch.clamp(self.action_net(self.features(x)), -1.0, 1.0)
+            out = self.action_net(self.features(x))
+            if self.levels:  # each action's most likely level, as its value
+                action = torch.stack([
+                    values[block.argmax(dim=1)] for block, values in
+                    zip(out.split(list(COUNTS), dim=1), self.level_values, strict=True)], dim=1)
+            else:
+                action = torch.clamp(out, -1.0, 1.0)
             crouch = torch.clamp(action[:, :1], 0.0, 1.0) * self.crouch
             up = action[:, 1:]
             upper = torch.where(up > 0, up * self.upper, -up * self.lower)
@@ -176,15 +187,42 @@ def parity(run: Path, onnx_file: Path, desc: Description, n: int = 4096, seed: i
     The observations are drawn around the training distribution (the VecNormalize mean,
     three standard deviations wide), so the comparison covers what the policy sees.
     """
+    from gymnasium.spaces import MultiDiscrete
+
     from sim.policy import OnnxPolicy
 
     model, norm = load_run(run)
     rng = np.random.default_rng(seed)
     std = np.sqrt(norm.obs_rms.var)
     obs = (norm.obs_rms.mean + rng.uniform(-3, 3, (n, N_OBS)) * std).astype(np.float32)
-    expected, _ = model.predict(norm.normalize_obs(obs), deterministic=True)
+    normalized = norm.normalize_obs(obs)
+    expected, _ = model.predict(normalized, deterministic=True)
     actual = OnnxPolicy(onnx_file, desc)(obs)
+    if isinstance(model.action_space, MultiDiscrete):
+        # A choice between two levels whose logits tie within float error may go either
+        # way in another runtime: such observations are left out.
+        clear = _clear_choices(model, normalized)
+        expected, actual = level_values(expected)[clear], actual[clear]
     return float(np.abs(actual - np.clip(expected, -1.0, 1.0)).max())
+
+
+LOGIT_TIE = 1e-4
+"""Level logits closer than this are a tie that float error may break either way."""
+
+
+def _clear_choices(model: Any, normalized: np.ndarray) -> np.ndarray:
+    """Return (n,) bool: every action's best level leads its second by ``LOGIT_TIE``."""
+    import torch
+
+    policy = model.policy
+    with torch.no_grad():
+        logits = policy.action_net(policy.mlp_extractor.policy_net(
+            torch.as_tensor(normalized, dtype=torch.float32))).numpy()
+    clear = np.ones(len(logits), dtype=bool)
+    for block in np.split(logits, np.cumsum(COUNTS)[:-1], axis=1):
+        top = np.sort(block, axis=1)
+        clear &= top[:, -1] - top[:, -2] > LOGIT_TIE
+    return clear
 
 
 def run_description(run: Path) -> str | None:

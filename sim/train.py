@@ -76,6 +76,7 @@ class TrainConfig:
     demo_epochs: int = 40               # passes of cloning over the demonstrations
     demo_teacher: str = "held_poses"    # held_poses or planner: who demonstrates
     demo_rounds: int = 1                # planner only: rounds after the 1st, the student drives
+    action_levels: bool = False         # pick each action among levels (sim.action_levels)
     guide_minibatches: int = 0          # cloning steps on the demonstrations per PPO update
     guide_fraction: float = 0.5         # share of the run over which those decay to none
     randomization: Randomization = field(default_factory=Randomization)  # per episode (YAML)
@@ -293,7 +294,8 @@ def make_env(description: str, config: TrainConfig, seed: int) -> Any:
     from sim.vec_env import DodgeVecEnv
 
     env = VecMonitor(DodgeVecEnv(config.n_envs, description, nthread=config.nthread, seed=seed,
-                                 variation=config.randomization))
+                                 variation=config.randomization,
+                                 levels=config.action_levels))
     return VecNormalize(env, norm_obs=True, norm_reward=config.norm_reward, gamma=config.gamma,
                         clip_obs=10.0)
 
@@ -340,6 +342,8 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
         # Ctrl-C while demonstrating leaves nothing trained to save: it just stops.
         demos, cloning = (_demonstrate(model, env, config, seed) if resume is None
                           else (None, None))
+        if demos is not None:  # what the teacher taught, before PPO: to compare with
+            save_run(model, out / "checkpoints" / "step_0_demonstrated")
         callbacks, metrics = _callbacks(config.steps, out, config, start, cloning)
         try:
             model.learn(total_timesteps=max(0, config.steps - start), callback=callbacks,
@@ -391,12 +395,11 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
     rng = np.random.default_rng((seed, DEMO_STREAM))
     if config.demo_teacher == "held_poses":
         demos = demonstrate(twin, task_config, config.demonstrations, rng, config.nthread)
-        rounds = [demos.throws / max(1, demos.tried)]
     else:
         planner = PlannerPolicy(twin)
         demos = planner_demonstrations(twin, task_config, config.demonstrations, rng,
                                        config.nthread, planner=planner)
-        rounds = [demos.throws / max(1, demos.tried)]
+    rounds = [demos.throws / max(1, demos.tried)]  # who drove each round dodged this many
     loss, cloning = clone(model, demos, config.demo_epochs)
     for _ in range(1, config.demo_rounds):
         more = planner_demonstrations(twin, task_config, config.demonstrations, rng,
@@ -407,16 +410,23 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
         loss, cloning = clone(model, demos, config.demo_epochs)
     return {"teacher": config.demo_teacher, "throws": demos.tried, "demonstrated": demos.throws,
             "pairs": len(demos.actions), "clone_mse": round(loss, 5),
-            "dodge_rate_per_round": [round(r, 4) for r in rounds],
+            "driver_dodge_rate_per_round": [round(r, 4) for r in rounds],
             "time_s": round(time.perf_counter() - t0, 1)}, cloning
 
 
 def student_of(model: Any) -> Any:
-    """Return SB3 ``model``'s deterministic actor on raw observations (n, N_OBS) -> (n, 7)."""
+    """Return SB3 ``model``'s deterministic actor on raw observations (n, N_OBS) -> actions
+    (n, 7) in [-1, 1] (level indices mapped to their values)."""
+    from gymnasium.spaces import MultiDiscrete
+
+    from sim.action_levels import level_values
+
     normalize = model.get_vec_normalize_env()
+    levels = isinstance(model.action_space, MultiDiscrete)
 
     def act(obs: np.ndarray) -> np.ndarray:
-        return model.predict(normalize.normalize_obs(obs), deterministic=True)[0]
+        action = model.predict(normalize.normalize_obs(obs), deterministic=True)[0]
+        return level_values(action) if levels else action
 
     return act
 

@@ -6,7 +6,8 @@ semantics are the single env's (``sim.env.DodgeEnv``): environment i seeded ``s 
 replays ``DodgeEnv`` seeded ``s + i``. Finished episodes reset automatically; their last
 observation is in ``info["terminal_observation"]`` and a truncation is flagged by
 ``info["TimeLimit.truncated"]``, as SB3 expects; ``info["episode_terms"]`` holds the
-episode's sum of each reward term.
+episode's sum of each reward term. With ``levels`` the actions are level indices
+(``sim.action_levels``, a ``MultiDiscrete`` space) instead of values in [-1, 1].
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvObs, VecEnvStepReturn
 
+from sim.action_levels import COUNTS, level_values
 from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig, load_config
 from sim.dodge import DodgeTask
@@ -35,14 +37,18 @@ class DodgeVecEnv(VecEnv):
 
     def __init__(self, num_envs: int, description: str = "rig",
                  config: DodgeConfig | str | None = None, nthread: int = 2,
-                 seed: int = 0, variation: Perturbation | Randomization | None = None) -> None:
+                 seed: int = 0, variation: Perturbation | Randomization | None = None,
+                 levels: bool = False) -> None:
         self.twin = Twin(description)
         if config is None or isinstance(config, str):
             config = load_config(config or self.twin.desc.name)
         self.config = config
         self.task = DodgeTask(self.twin, config, num_envs, nthread=nthread, variation=variation)
         observation_space = gym.spaces.Box(-np.inf, np.inf, (N_OBS,), np.float32)
-        action_space = gym.spaces.Box(-1.0, 1.0, (len(ACTION_NAMES),), np.float32)
+        action_space: gym.Space[Any] = (
+            gym.spaces.MultiDiscrete(list(COUNTS)) if levels
+            else gym.spaces.Box(-1.0, 1.0, (len(ACTION_NAMES),), np.float32))
+        self.levels = levels
         super().__init__(num_envs, observation_space, action_space)
         self._seed = seed
         self._actions = np.zeros((num_envs, len(ACTION_NAMES)))
@@ -55,7 +61,8 @@ class DodgeVecEnv(VecEnv):
         return self.task.reset(np.arange(self.num_envs))
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions, dtype=float)
+        self._actions = (level_values(actions) if self.levels
+                         else np.asarray(actions, dtype=float))
 
     def step_wait(self) -> VecEnvStepReturn:
         result = self.task.step(self._actions)

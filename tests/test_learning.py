@@ -30,8 +30,9 @@ def run_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_training_writes_model_statistics_checkpoints_and_summary(run_dir: Path) -> None:
     assert (run_dir / "model.zip").exists() and (run_dir / "vecnormalize.pkl").exists()
-    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == ["step_2048",
-                                                                         "step_4096"]
+    # the policy as the demonstrations left it, then PPO's checkpoints
+    assert sorted(p.name for p in (run_dir / "checkpoints").iterdir()) == [
+        "step_0_demonstrated", "step_2048", "step_4096"]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["seed"] == 3 and summary["steps_per_s"] > 0
     # demo_throws 2, but a 4,096-step run demonstrates one throw per 3,000 steps at most
