@@ -26,7 +26,8 @@ from sim.action_levels import COUNTS, nearest_levels
 from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig
 from sim.dodge import DODGED, DodgeTask
-from sim.observation import N_OBS
+from sim.observation import N_OBS, OBSERVATION_NAMES
+from sim.perturbation import Randomization
 from sim.progress import ProgressLines
 from sim.throws import Throw, ThrowSampler
 from sim.twin import Twin
@@ -39,6 +40,7 @@ DEMO_NEUTRAL_JOINTS = ("neck_yaw", "neck_roll")
 that the other joints do not): 2 x 3^4 = 162 poses."""
 PLANNER_BATCH = 128
 """Throws the planner is recorded on at once (one batch of the twin)."""
+VISIBLE = OBSERVATION_NAMES.index("sphere_visible")
 CLONE_BATCH = 512
 """Observation-action pairs per cloning step."""
 CLONE_LEARNING_RATE = 1e-3
@@ -146,7 +148,8 @@ def demonstrate(twin: Twin, config: DodgeConfig, count: int, rng: np.random.Gene
 def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
                            rng: np.random.Generator, nthread: int = 2,
                            student: Callable[[np.ndarray], np.ndarray] | None = None,
-                           planner: PlannerPolicy | None = None) -> Demonstrations:
+                           planner: PlannerPolicy | None = None,
+                           variation: Randomization | None = None) -> Demonstrations:
     """Draw ``count`` training throws from ``rng`` and record the planner on each.
 
     The planner (``sim.planner``) is the model-based reference: it steers, tick by tick,
@@ -159,6 +162,12 @@ def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
     student then learns to recover from its own mistakes, which the planner's own
     episodes never show). ``throws`` then counts the student's dodges. ``planner``
     reuses one already built (building its candidates takes seconds).
+
+    With a ``variation`` (training's randomisation, drawn per episode from ``rng``) the
+    servos and the sphere as seen change as in training; the planner is then a privileged
+    teacher: it sees the sphere as it is, the student as the tracker would. Ticks where
+    the planner sees a sphere that the student does not yet are left out (the body holds
+    neutral then whatever the action).
     """
     if planner is None:
         from sim.planner import PlannerPolicy  # builds its candidates: imported when asked
@@ -174,13 +183,16 @@ def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
     with tqdm(total=count, desc="planner demonstrations", unit="throw", disable=None) as bar:
         for start in range(0, count, PLANNER_BATCH):
             chunk = throws[start:start + PLANNER_BATCH]
-            task = DodgeTask(twin, config, len(chunk), nthread=nthread)
+            task = DodgeTask(twin, config, len(chunk), nthread=nthread, variation=variation)
+            task.seed([int(s) for s in rng.integers(2**31, size=len(chunk))])
             obs = task.reset(np.arange(len(chunk)), list(chunk))
             running = np.ones(len(chunk), dtype=bool)
             while running.any():
-                action = planner(obs)
-                observations.append(obs[running])
-                actions.append(action[running])
+                seen = task.true_observation() if variation is not None else obs
+                action = planner(seen)
+                kept = running & ((obs[:, VISIBLE] > 0.5) | (seen[:, VISIBLE] < 0.5))
+                observations.append(obs[kept])
+                actions.append(action[kept])
                 result = task.step(action if student is None else student(obs))
                 ended = running & (result.terminated | result.truncated)
                 dodged += int((ended & (result.outcome == DODGED)).sum())

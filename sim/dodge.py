@@ -234,14 +234,21 @@ class DodgeTask:
         da = self.twin.ball_dof
         return self.qvel[ids, da:da + 3] + 0.5 * GRAVITY * self.h
 
-    def _observe(self, ids: np.ndarray | slice = ALL) -> tuple[np.ndarray, BodyPose, np.ndarray]:
+    def true_observation(self, ids: np.ndarray | slice = ALL) -> np.ndarray:
+        """Return observations (k, N_OBS) of simulations ``ids`` with the sphere's true state
+        (a privileged teacher's view; the policy's may be late, noisy or lost)."""
+        return self._observe(ids, as_seen=False)[0]
+
+    def _observe(self, ids: np.ndarray | slice = ALL, as_seen: bool = True
+                 ) -> tuple[np.ndarray, BodyPose, np.ndarray]:
         """Return observations, poses and per-part sphere gaps of simulations ``ids`` (the
-        gaps to the true sphere; the observation holds the sphere as the policy sees it)."""
+        gaps to the true sphere; the observation holds the sphere as the policy sees it,
+        or with ``as_seen`` False as it is)."""
         pose = self._pose(ids)
         sphere = self._sphere(ids)
         gaps = sphere_clearance(pose, sphere.position, sphere.radius, self.twin.shapes)
         seen, seen_gaps = sphere, gaps
-        if self.seen.active:
+        if self.seen.active and as_seen:
             position, velocity, visible = self.seen.view(ids)
             seen = SphereState(position, velocity, sphere.radius, visible)
             seen_gaps = sphere_clearance(pose, position, sphere.radius, self.twin.shapes)

@@ -381,7 +381,8 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
 
     With the planner and ``demo_rounds`` > 1, each later round lets the cloned student
     drive ``demo_throws`` new throws while the planner labels its states, and clones the
-    aggregate again (DAgger).
+    aggregate again (DAgger). The planner's episodes are randomised as training's are,
+    the planner seeing the true sphere and the student the tracked one.
     """
     if config.demonstrations <= 0:
         return None, None
@@ -398,13 +399,14 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
     else:
         planner = PlannerPolicy(twin)
         demos = planner_demonstrations(twin, task_config, config.demonstrations, rng,
-                                       config.nthread, planner=planner)
+                                       config.nthread, planner=planner,
+                                       variation=config.randomization)
     rounds = [demos.throws / max(1, demos.tried)]  # who drove each round dodged this many
     loss, cloning = clone(model, demos, config.demo_epochs)
     for _ in range(1, config.demo_rounds):
         more = planner_demonstrations(twin, task_config, config.demonstrations, rng,
                                       config.nthread, student=student_of(model),
-                                      planner=planner)
+                                      planner=planner, variation=config.randomization)
         rounds.append(more.throws / max(1, more.tried))
         demos = demos.joined(more)
         loss, cloning = clone(model, demos, config.demo_epochs)

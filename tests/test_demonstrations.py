@@ -100,3 +100,20 @@ def test_the_planner_demonstrates_every_tick_of_its_episodes(twin: Twin) -> None
     # Before the sphere flies there is nothing to dodge: the planner holds still.
     unseen = demos.observations[:, OBSERVATION_NAMES.index("sphere_visible")] < 0.5
     assert unseen.any() and not demos.actions[unseen].any()
+
+
+def test_a_privileged_planner_labels_only_what_the_student_can_see(twin: Twin) -> None:
+    """Under 80 ms of latency the planner sees the sphere four ticks before the student:
+    those ticks are left out, so no pair asks for a dodge of a sphere the student cannot
+    see, and the student's view lags the planner's."""
+    from sim.demonstrations import planner_demonstrations
+    from sim.perturbation import Randomization
+
+    late = Randomization(latency_ms=(80.0, 80.0))
+    demos = planner_demonstrations(twin, load_config("rig"), 3, np.random.default_rng(2),
+                                   nthread=1, variation=late)
+    plain = planner_demonstrations(twin, load_config("rig"), 3, np.random.default_rng(2),
+                                   nthread=1)
+    unseen = demos.observations[:, OBSERVATION_NAMES.index("sphere_visible")] < 0.5
+    assert unseen.any() and not demos.actions[unseen].any()
+    assert len(demos.actions) < len(plain.actions)  # the ticks before the student sees

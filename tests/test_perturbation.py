@@ -65,6 +65,13 @@ def test_latency_shows_the_sphere_late_and_the_joints_fresh(rig: Twin) -> None:
     assert late[1:3, 0, VISIBLE].sum() == 0 and clean[1, 0, VISIBLE] == 1
 
 
+def test_the_true_observation_shows_the_sphere_as_it_is(rig: Twin) -> None:
+    clean, _ = _run(rig, None, steps=5)
+    late, task = _run(rig, Perturbation(latency_ms=40, tracker_noise_mm=20), steps=5)
+    assert not np.allclose(late[-1, 0], clean[-1, 0])  # late and noisy, as the policy sees
+    np.testing.assert_allclose(task.true_observation()[0], clean[-1, 0], atol=1e-5)
+
+
 def test_a_slow_noisy_tracker_is_seen_after_four_samples_and_carried_between_them() -> None:
     seen = SeenSphere(1, 0.02, 50, Perturbation(tracker_hz=25))
     seen.reset(0, Perturbation(tracker_hz=25, tracker_noise_mm=0), np.random.default_rng(0))
