@@ -79,6 +79,8 @@ class TrainConfig:
     action_levels: bool = False         # pick each action among levels (sim.action_levels)
     guide_minibatches: int = 0          # cloning steps on the demonstrations per PPO update
     guide_fraction: float = 0.5         # share of the run over which those decay to none
+    critic_warmup_steps: int = 0        # first PPO steps after demonstrations: critic only
+    level_temperature: float = 1.0      # level policies: cloned logits divided by this
     randomization: Randomization = field(default_factory=Randomization)  # per episode (YAML)
 
     def __post_init__(self) -> None:
@@ -89,6 +91,8 @@ class TrainConfig:
                 raise ConfigError(f"{name}: must be > 0, got {getattr(self, name)}")
         if self.demo_throws < 0 or self.demo_epochs < 0 or self.guide_minibatches < 0:
             raise ConfigError("demo_throws, demo_epochs and guide_minibatches: must be >= 0")
+        if self.critic_warmup_steps < 0 or not self.level_temperature > 0:
+            raise ConfigError("critic_warmup_steps: must be >= 0; level_temperature: > 0")
         if not 0.0 < self.guide_fraction <= 1.0:
             raise ConfigError(f"guide_fraction: must be in (0, 1], got {self.guide_fraction}")
         if self.demo_teacher not in DEMO_TEACHERS:
@@ -208,6 +212,37 @@ def guidance(cloning: Cloning, config: TrainConfig) -> Any:
     return Guidance()
 
 
+def critic_warmup(config: TrainConfig) -> Any:
+    """Return an SB3 callback that keeps the actor fixed for the first
+    ``critic_warmup_steps`` of PPO, so that only the critic learns.
+
+    A cloned actor meets a critic that knows nothing: the first advantages are noise, and
+    PPO's first updates would move the actor away from what it was taught on no evidence.
+    Frozen parameters get no gradient, so PPO's Adam leaves them alone.
+    """
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class CriticWarmup(BaseCallback):
+        def _actor(self) -> list[Any]:
+            policy: Any = self.model.policy
+            return [*policy.mlp_extractor.policy_net.parameters(),
+                    *policy.action_net.parameters()]
+
+        def _on_training_start(self) -> None:
+            for p in self._actor():
+                p.requires_grad_(False)
+
+        def _on_rollout_start(self) -> None:
+            if self.num_timesteps >= config.critic_warmup_steps:
+                for p in self._actor():
+                    p.requires_grad_(True)
+
+        def _on_step(self) -> bool:
+            return True
+
+    return CriticWarmup()
+
+
 def _callbacks(total_steps: int, out: Path, config: TrainConfig, start_steps: int,
                cloning: Cloning | None) -> Any:
     """Return SB3 callbacks: thread phases, guidance by the demonstrations (where there
@@ -277,7 +312,9 @@ def _callbacks(total_steps: int, out: Path, config: TrainConfig, start_steps: in
 
     metrics = TaskMetrics()
     guided = [guidance(cloning, config)] if cloning and config.guide_minibatches else []
-    return CallbackList([thread_phases(config), *guided, metrics, Checkpoints()]), metrics
+    warmup = [critic_warmup(config)] if cloning and config.critic_warmup_steps else []
+    return CallbackList([thread_phases(config), *warmup, *guided, metrics, Checkpoints()]
+                        ), metrics
 
 
 def save_run(model: Any, folder: Path) -> None:
@@ -343,6 +380,7 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
         demos, cloning = (_demonstrate(model, env, config, seed) if resume is None
                           else (None, None))
         if demos is not None:  # what the teacher taught, before PPO: to compare with
+            sharpen(model, config.level_temperature)
             save_run(model, out / "checkpoints" / "step_0_demonstrated")
         callbacks, metrics = _callbacks(config.steps, out, config, start, cloning)
         try:
@@ -414,6 +452,25 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
             "pairs": len(demos.actions), "clone_mse": round(loss, 5),
             "driver_dodge_rate_per_round": [round(r, 4) for r in rounds],
             "time_s": round(time.perf_counter() - t0, 1)}, cloning
+
+
+def sharpen(model: Any, temperature: float) -> None:
+    """Divide a level policy's logits by ``temperature`` (nothing for a Gaussian policy).
+
+    Cloned by cross-entropy, a level policy is as unsure as its teacher's labels: sampled
+    each tick, its levels chatter between choices, and the body it drives fell in 17% of
+    training episodes that its most likely levels, as run in evaluation, did not. A
+    temperature below 1 keeps each level's rank (the same deterministic policy) and makes
+    PPO explore around it.
+    """
+    import torch
+    from gymnasium.spaces import MultiDiscrete
+
+    if temperature == 1.0 or not isinstance(model.action_space, MultiDiscrete):
+        return
+    with torch.no_grad():
+        for p in model.policy.action_net.parameters():
+            p /= temperature
 
 
 def student_of(model: Any) -> Any:

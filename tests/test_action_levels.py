@@ -120,3 +120,49 @@ def test_guidance_clones_before_each_rollout_fewer_as_the_run_goes_on() -> None:
 def test_rounds_need_the_planner() -> None:
     with pytest.raises(ConfigError, match="demo_rounds"):
         TrainConfig.load("rig").replace({"demo_rounds": 2, "demo_teacher": "held_poses"})
+
+
+def test_sharpening_keeps_the_choices_and_narrows_the_sampling() -> None:
+    import torch
+    from stable_baselines3 import PPO
+
+    from sim.train import make_env, sharpen
+
+    config = TrainConfig.load("rig").replace(SMALL)
+    model = PPO("MlpPolicy", make_env("rig", config, 0), n_steps=16, batch_size=64,
+                policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=0)
+    obs = torch.as_tensor(np.random.default_rng(0).normal(size=(256, 31)), dtype=torch.float32)
+    torch.manual_seed(0)
+    with torch.no_grad():  # an actor with opinions (a new one's logits are all near 0)
+        for p in model.policy.action_net.parameters():
+            p.normal_()
+
+    def choices_and_entropy() -> tuple[np.ndarray, float]:
+        with torch.no_grad():
+            dist = model.policy.get_distribution(obs)
+            return dist.mode().numpy(), float(dist.entropy().mean())
+
+    choices, entropy = choices_and_entropy()
+    sharpen(model, 0.25)
+    sharp_choices, sharp_entropy = choices_and_entropy()
+    np.testing.assert_array_equal(sharp_choices, choices)
+    assert sharp_entropy < 0.9 * entropy
+
+
+def test_a_warming_critic_leaves_the_cloned_actor_as_it_was(tmp_path: Path) -> None:
+    import torch
+
+    from sim.export import load_run
+
+    config = TrainConfig.load("rig").replace({**SMALL, "demo_rounds": 1,
+                                              "guide_minibatches": 0,
+                                              "critic_warmup_steps": 10**6})
+    train("rig", config, seed=6, out=tmp_path)
+    cloned, _ = load_run(tmp_path / "checkpoints" / "step_0_demonstrated")
+    trained, _ = load_run(tmp_path)
+    for part, moved in (("mlp_extractor.policy_net", False), ("action_net", False),
+                        ("mlp_extractor.value_net", True), ("value_net", True)):
+        before = dict(cloned.policy.named_parameters())
+        after = dict(trained.policy.named_parameters())
+        same = all(torch.equal(before[k], after[k]) for k in before if k.startswith(part))
+        assert same != moved, part
