@@ -189,9 +189,9 @@ def thread_phases(config: TrainConfig) -> Any:
 
 
 def guidance(cloning: Cloning, config: TrainConfig) -> Any:
-    """Return an SB3 callback that, before each rollout, clones the demonstrations for
-    ``guide_minibatches`` steps, fewer as the run goes on, none after ``guide_fraction``
-    of its steps.
+    """Return an SB3 callback that, before each rollout after the critic's warm-up, clones
+    the demonstrations for ``guide_minibatches`` steps, fewer as the run goes on, none
+    after ``guide_fraction`` of its steps.
 
     PPO alone drifts from what the demonstrations taught while its critic is still
     learning (a cloned planner lost half its dodges in the first million steps); kept
@@ -203,6 +203,8 @@ def guidance(cloning: Cloning, config: TrainConfig) -> Any:
 
     class Guidance(BaseCallback):
         def _on_rollout_start(self) -> None:
+            if self.num_timesteps < config.critic_warmup_steps:
+                return  # the actor is held as cloned (critic_warmup)
             left = 1.0 - self.num_timesteps / (config.guide_fraction * config.steps)
             cloning.minibatches(round(config.guide_minibatches * max(0.0, left)))
 
