@@ -2,7 +2,8 @@
 
 ``RunConfig`` gathers the settings the runtime's parts already take as frozen
 dataclasses (the description, the limiter, the exit, the estimator, the loop and the
-simulated tracker), so a lab tunes its rig in a file instead of the source.
+simulated tracker) and the dynamixel backend's fault timeout, so a lab tunes its rig in a
+file instead of the source.
 ``load_run_config`` reads one through ``sim.yamlfile.build_dataclass`` (unknown fields,
 wrong types, keys written twice and each part's own checks name the file and the field)
 and checks what spans parts: the description loads and the rest pose fits it.
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +23,7 @@ import numpy as np
 import yaml
 
 from hil.backend import ExitConfig
+from hil.backends.dynamixel import DEFAULT_FAULT_TIMEOUT_S
 from hil.estimator import EstimatorConfig
 from hil.loop import LoopConfig
 from hil.safety import SafetyConfig
@@ -33,6 +36,21 @@ DEFAULT_RUN_CONFIG = shipped("hil", "configs", "run.yaml")
 
 
 @dataclass(frozen=True)
+class DynamixelConfig:
+    """Settings of the dynamixel backend a run takes (``hil.backends.dynamixel``).
+
+    ``fault_timeout_s`` s: how long a bus error may persist, retried, before the run stops
+    (exit 3). The bus itself (ports, servos, registers) is the firmware bus file's.
+    """
+
+    fault_timeout_s: float = DEFAULT_FAULT_TIMEOUT_S
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fault_timeout_s) and self.fault_timeout_s >= 0):
+            raise ValueError(f"fault_timeout_s {self.fault_timeout_s}: give a time >= 0 s")
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """Everything ``hil run`` is configured with (fields: ``hil/configs/run.yaml``)."""
 
@@ -42,6 +60,7 @@ class RunConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     loop: LoopConfig = field(default_factory=LoopConfig)
     tracker: TrackerImperfections = field(default_factory=TrackerImperfections)
+    dynamixel: DynamixelConfig = field(default_factory=DynamixelConfig)
 
 
 def load_run_config(path: Path = DEFAULT_RUN_CONFIG) -> tuple[RunConfig, Description]:

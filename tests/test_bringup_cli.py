@@ -33,7 +33,7 @@ def config(tmp_path: Path) -> FirmwareConfig:
 
 def serve_in_process(monkeypatch: pytest.MonkeyPatch, chain: EmulatedChain) -> str:
     """Make the commands' ``PortHandler(name)`` open ``chain``; return the name to pass."""
-    for module in ("hil.commands.bringup", "hil.commands.run"):
+    for module in ("hil.commands.bringup", "hil.runtime"):
         monkeypatch.setattr(f"{module}.PortHandler", lambda name: EmulatedPortHandler(chain))
     return "emulated"
 

@@ -8,9 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.cli import main
+from hil.backends.dynamixel import DynamixelBackend
+from hil.cli import build_parser, main
+from hil.commands.run import options
+from hil.emulator.chain import EmulatedChain
+from hil.emulator.serial_port import EmulatedPortHandler
 from hil.run_config import DEFAULT_RUN_CONFIG, RunConfig, load_run_config
+from hil.runtime import prepare
 from sim.description import load_description
+from tests.dynamixel_fixtures import rig_firmware
 
 
 def test_the_shipped_file_says_exactly_the_defaults() -> None:
@@ -56,6 +62,10 @@ def test_a_config_file_sets_the_run_and_flags_override_it(tmp_path: Path) -> Non
      "bad.yaml: exit.rest_pose: outside the soft limits for left_ankle_pitch"),
     ("description: nothere.yaml\n", "bad.yaml: description: "),
     ("tracker: {dropout: 1.5}\n", "bad.yaml: tracker: tracker imperfections"),
+    ("dynamixel: {fault_timeout_s: -0.01}\n",
+     "bad.yaml: dynamixel: fault_timeout_s -0.01: give a time >= 0 s"),
+    ("dynamixel: {fault_timeout_s: .inf}\n",
+     "bad.yaml: dynamixel.fault_timeout_s: expected a finite number"),
     ("seed: 3\n", "bad.yaml: seed: unknown field; use one of description, safety"),
     ("loop: {rate_hz: 50}\nloop: {rate_hz: 25}\n", "key 'loop' appears twice (lines 1 and 2)"),
 ])
@@ -66,3 +76,22 @@ def test_a_bad_config_is_one_line_naming_file_and_field(
     assert main(["run", "--no-realtime", "--run-config", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err, err
+
+
+def test_the_fault_timeout_is_the_configs_and_the_flag_overrides_it(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    chain = EmulatedChain.from_config(rig_firmware())
+    monkeypatch.setattr("hil.runtime.PortHandler", lambda name: EmulatedPortHandler(chain))
+    path = tmp_path / "slow_bus.yaml"
+    path.write_text("dynamixel: {fault_timeout_s: 0.08}\n")
+    log = tmp_path / "run.log.jsonl"
+    for flags, timeout in (([], 0.08), (["--fault-timeout-ms", "120"], 0.12)):
+        args = build_parser().parse_args(
+            ["run", "--backend", "dynamixel", "--policy", "still", "--duration", "0.2",
+             "--run-config", str(path), "--log", str(log), *flags])
+        prepared = prepare(options(args))
+        assert isinstance(prepared.backend, DynamixelBackend)
+        assert prepared.backend.fault_timeout_s == timeout
+        outcome = prepared.run()
+        assert outcome.code == 0, outcome.message
+        assert _header(log)["config"]["dynamixel"] == {"fault_timeout_s": timeout}

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil import runtime
 from hil.backend import JointCommand, JointState
 from hil.backends.sim import SimBackend
 from hil.cli import main
-from hil.commands import run as run_command
 from hil.loop import VirtualClock
 from hil.runlog import read_log
 from hil.safety import limit
@@ -64,7 +64,7 @@ class UptimeClock(VirtualClock):
 def test_ten_seconds_of_policy_run_without_realtime(tmp_path: Path, capsys, monkeypatch,
                                                     linear_policy: Path,  # noqa: F811
                                                     clock: type[VirtualClock]) -> None:
-    monkeypatch.setattr(run_command, "VirtualClock", clock)
+    monkeypatch.setattr(runtime, "VirtualClock", clock)
     result = run_hil(["--policy", str(linear_policy), "--no-realtime", "--duration", "10",
                       "--seed", "3"], tmp_path / "run.log.jsonl", capsys)
     assert result.code == 0, result.message

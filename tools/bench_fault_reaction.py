@@ -18,10 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.cli import build_parser
-from hil.commands import CommandError
-from hil.commands.run import execute
 from hil.emulator.faults import Fault, FaultKind
+from hil.runtime import RunOptions, run
 from tests.policy_fixtures import write_linear_policy
 from tests.runtime_fixtures import emulated_backend
 
@@ -43,13 +41,9 @@ def main() -> None:
             backend, chain, _ = emulated_backend()
             count = 1 if kind is FaultKind.HARDWARE_ERROR else None
             chain.inject(Fault(kind, servo_id=SERVO_ID, at_s=args.at, count=count))
-            run = build_parser().parse_args(
-                ["run", "--backend", "dynamixel", "--policy", str(policy), "--duration",
-                 str(args.at + 2), "--log", str(Path(tmp) / "run.log.jsonl")])
-            try:
-                code = execute(run, backend)
-            except CommandError as exc:
-                code = exc.exit_code
+            code = run(RunOptions(backend="dynamixel", policy=str(policy),
+                                  duration_s=args.at + 2, log=Path(tmp) / "run.log.jsonl"),
+                       backend).code
             others = np.array([s.id != SERVO_ID for s in chain.servos])
             off = [t for t, torque in zip(chain.torque_at, chain.torque, strict=True)
                    if t > args.at and not torque[others].any()]

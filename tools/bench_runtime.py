@@ -32,17 +32,12 @@ from typing import Any
 
 import numpy as np
 
-from hil.backend import ExitBehaviour, ExitConfig, JointState, guarded
-from hil.backends.sim import SimBackend
-from hil.cli import build_parser
-from hil.commands import CommandError
-from hil.commands.run import DEFAULT_POLICY, execute
-from hil.estimator import BallisticEstimator, EstimatorConfig, SphereEstimate
-from hil.loop import LoopConfig, RealClock, run_loop
+from hil.backend import ExitBehaviour, JointState
+from hil.estimator import SphereEstimate
 from hil.policy_runner import Decision, PolicyRunner
-from hil.runlog import RunLog, read_log
-from hil.safety import SafetyConfig, SafetyLimits
-from hil.tracker import UdpConfig, UdpFeed, encode_datagram
+from hil.runlog import read_log
+from hil.runtime import DEFAULT_POLICY, RunOptions, prepare, run
+from hil.tracker import UdpFeed, encode_datagram
 from sim.description import load_description
 from sim.observation import OBSERVATION_NAMES
 from sim.policy import OnnxPolicy
@@ -73,19 +68,17 @@ def _resting_state(twin: Twin) -> JointState:
                       np.zeros(twin.n_joints, bool))
 
 
-def run_hil(argv: list[str], log: Path) -> dict[str, Any]:
-    """Run ``hil run ARGV`` in process; return the summary plus the sustained tick rate."""
-    args = build_parser().parse_args(["run", *argv, "--log", str(log)])
-    try:
-        with contextlib.redirect_stdout(io.StringIO()):
-            execute(args)
-    except CommandError as exc:
-        print(f"  ({' '.join(argv)}: exit {exc.exit_code}: {exc})", file=sys.stderr)
-    records = read_log(log)
-    ticks = [r["t"] for r in records if r["kind"] == "tick"]
-    summary = records[-1]
+def run_hil(options: RunOptions) -> dict[str, Any]:
+    """Run ``options`` as ``hil run`` does, in process; return the summary plus the
+    sustained tick rate."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        outcome = run(options)
+    if outcome.code:
+        print(f"  ({outcome.log_path.name}: exit {outcome.code}: {outcome.message})",
+              file=sys.stderr)
+    ticks = [r["t"] for r in read_log(outcome.log_path) if r["kind"] == "tick"]
     rate = (len(ticks) - 1) / (ticks[-1] - ticks[0]) if len(ticks) > 1 else float("nan")
-    return {**summary, "rate": rate}
+    return {**outcome.summary, "rate": rate}
 
 
 class _Emulator:
@@ -104,65 +97,59 @@ class _Emulator:
         self.process.wait(timeout=10)
 
 
-def bench_reaction(policy: OnnxPolicy, twin: Twin, rate_hz: float, trials: int) -> list[float]:
+def bench_reaction(policy: Path, rate_hz: float, trials: int) -> list[float]:
     """Return reaction latencies, s: the track-making datagram's arrival to the first command
     the sphere changed.
 
-    A sender thread throws ``trials`` spheres at the rig as datagrams at 100 Hz; the
-    estimator needs ``min_samples`` of them before the policy sees a sphere, so the
-    ``min_samples``-th datagram is the one the reaction can follow.
+    ``hil run`` on the sim backend in real time with a UDP tracker (no latency
+    compensation); a sender thread throws ``trials`` spheres at the rig as datagrams at
+    100 Hz. The estimator needs ``min_samples`` of them before the policy sees a sphere,
+    so the ``min_samples``-th datagram is the one the reaction can follow.
     """
-    desc = twin.desc
     period = 1.0 / rate_hz
-    backend = SimBackend(desc, period)
-    limits = SafetyLimits.from_description(desc, SafetyConfig())
-    feed = UdpFeed(UdpConfig(port=0))
-    address = feed.address
-    estimator = BallisticEstimator(EstimatorConfig(latency_s=0.0))
-    min_samples = estimator.config.min_samples
-    runner = PolicyRunner(policy, twin, 0.05)
-    arrivals: list[float] = []  # when each trial's track-making datagram was sent, s
-    reactions: list[float] = []  # when each trial's first changed command was written, s
-    armed = threading.Event()
-    done = threading.Event()
+    with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()):
+        prepared = prepare(RunOptions(
+            policy=str(policy), tracker="udp://127.0.0.1:0", log=Path(tmp) / "r.log.jsonl",
+            on_exit=ExitBehaviour.OFF, tracker_latency_s=0.0, rate_hz=rate_hz,
+            duration_s=1.5 + trials * 0.8))
+        assert isinstance(prepared.tracking.feed, UdpFeed)
+        address = prepared.tracking.feed.address
+        runner = prepared.runner
+        min_samples = prepared.estimator.config.min_samples
+        arrivals: list[float] = []  # when each trial's track-making datagram was sent, s
+        reactions: list[float] = []  # when each trial's first changed command was written, s
+        armed = threading.Event()
 
-    def send() -> None:
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
-            time.sleep(1.0)
-            rng = np.random.default_rng(0)
-            for _ in range(trials):
-                time.sleep(float(rng.uniform(0.3, 0.3 + period)))  # random phase vs ticks
-                t0 = time.monotonic()
-                armed.set()
-                for k in range(12):
-                    tau = k * 0.01
-                    p = (1.5 - 5.0 * tau, 0.0, 1.0 + 0.5 * tau - 4.9 * tau * tau)
-                    time.sleep(max(0.0, t0 + tau - time.monotonic()))
-                    if k == min_samples - 1:
-                        arrivals.append(time.monotonic())
-                    sender.sendto(encode_datagram(time.monotonic(), p, 0.05), address)
-                time.sleep(0.3)  # the track goes stale: no sphere again
-                armed.clear()
-        done.set()
+        def send() -> None:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
+                time.sleep(1.0)
+                rng = np.random.default_rng(0)
+                for _ in range(trials):
+                    time.sleep(float(rng.uniform(0.3, 0.3 + period)))  # random phase vs ticks
+                    t0 = time.monotonic()
+                    armed.set()
+                    for k in range(12):
+                        tau = k * 0.01
+                        p = (1.5 - 5.0 * tau, 0.0, 1.0 + 0.5 * tau - 4.9 * tau * tau)
+                        time.sleep(max(0.0, t0 + tau - time.monotonic()))
+                        if k == min_samples - 1:
+                            arrivals.append(time.monotonic())
+                        sender.sendto(encode_datagram(time.monotonic(), p, 0.05), address)
+                    time.sleep(0.3)  # the track goes stale: no sphere again
+                    armed.clear()
 
-    def on_tick(now: float, decision: Decision, estimate: SphereEstimate | None) -> None:
-        # The first tick whose command the sphere changed: its targets differ from those
-        # the same observation without the sphere gives (written just before this hook).
-        if not armed.is_set() or estimate is None or len(reactions) >= len(arrivals):
-            return
-        blind = decision.obs.copy()
-        blind[SPHERE_OBS] = 0.0
-        if np.max(np.abs(runner.infer(blind)[1] - decision.targets)) > 1e-6:
-            reactions.append(time.monotonic())
+        def on_tick(now: float, decision: Decision, estimate: SphereEstimate | None) -> None:
+            # The first tick whose command the sphere changed: its targets differ from those
+            # the same observation without the sphere gives (written just before this hook).
+            if not armed.is_set() or estimate is None or len(reactions) >= len(arrivals):
+                return
+            blind = decision.obs.copy()
+            blind[SPHERE_OBS] = 0.0
+            if np.max(np.abs(runner.infer(blind)[1] - decision.targets)) > 1e-6:
+                reactions.append(time.monotonic())
 
-    thread = threading.Thread(target=send, daemon=True)
-    with (tempfile.TemporaryDirectory() as tmp, RunLog(Path(tmp) / "r.log.jsonl", {}) as log,
-          guarded(backend, limits, period, ExitConfig(ExitBehaviour.OFF)) as rig):
-            thread.start()
-            config = LoopConfig(rate_hz=rate_hz, duration_s=1.5 + trials * 0.8)
-            run_loop(rig, runner, feed, estimator, log, config, RealClock(),
-                     finished=done.is_set, on_tick=on_tick)
-    feed.close()
+        threading.Thread(target=send, daemon=True).start()
+        prepared.run(on_tick=on_tick)
     return [r - a for r, a in zip(reactions, arrivals, strict=False)]
 
 
@@ -183,20 +170,20 @@ def main() -> int:
           f"| policy inference | {p50:.3f} ms | {p99:.3f} ms |")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        seconds = str(args.seconds)
-        fast = run_hil(["--policy", str(args.policy), "--no-realtime", "--duration", seconds],
-                       Path(tmp) / "fast.log.jsonl")
+        def options(name: str, **fields: Any) -> RunOptions:
+            return RunOptions(policy=str(args.policy), duration_s=args.seconds,
+                              log=Path(tmp) / f"{name}.log.jsonl", **fields)
+
+        fast = run_hil(options("fast", realtime=False))
         print(f"| tick compute, sim, no real time | {fast['compute_p50_ms']:.3f} ms | "
               f"{fast['compute_p99_ms']:.3f} ms |")
         for rate in (50, 200):
-            s = run_hil(["--policy", str(args.policy), "--rate", str(rate), "--duration",
-                         seconds], Path(tmp) / f"sim{rate}.log.jsonl")
+            s = run_hil(options(f"sim{rate}", rate_hz=rate))
             rows.append(("sim", rate, s))
         with _Emulator() as emulator:
             for rate in (50, 200):
-                s = run_hil(["--backend", "dynamixel", "--port", emulator.path, "--policy",
-                             str(args.policy), "--rate", str(rate), "--duration", seconds],
-                            Path(tmp) / f"dxl{rate}.log.jsonl")
+                s = run_hil(options(f"dxl{rate}", backend="dynamixel", port=emulator.path,
+                                    rate_hz=rate))
                 rows.append(("dynamixel (pty emulator)", rate, s))
     print("\n| backend | rate | ticks | sustained | overruns | compute p50 / p99 | "
           "bus p50 / p99 |\n| --- | --- | --- | --- | --- | --- | --- |")
@@ -207,7 +194,7 @@ def main() -> int:
     print("\n| reaction latency (sim, UDP) | p50 | p99 | max | trials |\n"
           "| --- | --- | --- | --- | --- |")
     for rate in (50, 200):
-        latency = bench_reaction(policy, twin, rate, args.trials)
+        latency = bench_reaction(args.policy, rate, args.trials)
         print(f"| {rate} Hz | {_ms(latency, 50):.1f} ms | {_ms(latency, 99):.1f} ms | "
               f"{max(latency) * 1000:.1f} ms | {len(latency)} |")
     return 0

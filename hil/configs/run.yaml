@@ -2,7 +2,8 @@
 # Copy it, change what your rig needs, and pass it with `hil run --run-config FILE`.
 # SI units (m, s, rad, rad/s); unknown fields, wrong types and keys written twice are
 # refused naming the file and the field. Every value goes into the run log's header.
-# --rate, --duration, --on-exit and --tracker-latency-ms override their fields here.
+# --rate, --duration, --on-exit, --tracker-latency-ms and --fault-timeout-ms override
+# their fields here.
 
 description: rig            # rig, human or a description YAML (relative to this file)
 
@@ -41,3 +42,6 @@ tracker:                    # the simulated tracker's imperfections (--tracker s
   noise_m: 0.003            # m: Gaussian noise per axis
   latency_s: 0.02           # s: capture-to-arrival delay
   dropout: 0.0              # probability that a sample is lost
+
+dynamixel:                  # the dynamixel backend (hil/backends/dynamixel.py; the bus: --config)
+  fault_timeout_s: 0.05     # s: how long a bus error may persist, retried, before the run stops (exit 3)
