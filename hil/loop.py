@@ -33,7 +33,7 @@ from hil.estimator import BallisticEstimator, SphereEstimate
 from hil.policy_runner import Decision, PolicyRunner
 from hil.referee import Referee, ThrowOutcome
 from hil.runlog import RunLog
-from hil.tracker import TrackerFeed
+from hil.tracker import TrackerFeed, TrackerSample
 from sim.observation import OBSERVATION_NAMES
 
 COM_MARGIN = OBSERVATION_NAMES.index("com_margin")
@@ -148,6 +148,10 @@ def _estimate_record(estimate: SphereEstimate | None) -> dict[str, object] | Non
     return {"p": estimate.position, "v": estimate.velocity, "r": estimate.radius}
 
 
+def _sample_record(sample: TrackerSample, start: float) -> dict[str, object]:
+    return {"t": sample.time - start, "p": sample.position, "r": sample.radius}
+
+
 def run_loop(rig: GuardedBackend, runner: PolicyRunner, feed: TrackerFeed,
              estimator: BallisticEstimator, log: RunLog, config: LoopConfig, clock: Clock,
              referee: Referee | None = None,
@@ -210,7 +214,8 @@ def run_loop(rig: GuardedBackend, runner: PolicyRunner, feed: TrackerFeed,
             "q": state.positions, "qd": state.velocities, "faults": state.faults.astype(int),
             "limited": report.limited.astype(int), "non_finite": report.non_finite.astype(int),
             "blind": report.blind.astype(int), "sphere": _estimate_record(estimate),
-            "samples": len(samples), "compute_s": compute, "overrun": int(overrun),
+            "samples": len(samples), "tracker": [_sample_record(s, start) for s in samples],
+            "compute_s": compute, "overrun": int(overrun),
         })
         for outcome in outcomes:
             log.event("outcome", index=outcome.index, target=outcome.throw.target,

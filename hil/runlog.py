@@ -11,8 +11,9 @@ A file of JSON lines (``*.log.jsonl``). Each line has ``"kind"``:
   limiter let through and the backend was sent, ``q`` (n,) rad and ``qd`` (n,) rad/s the
   measured state, ``faults`` (n,) 0/1, ``limited``/``non_finite``/``blind`` (n,) 0/1 the
   limiter's flags, ``sphere`` the estimate the policy saw (``{"p": [3], "v": [3], "r"}``)
-  or null, ``samples`` tracker samples accepted this tick, ``compute_s`` s the tick's work
-  without the bus, ``overrun`` 0/1;
+  or null, ``samples`` tracker samples accepted this tick and ``tracker`` those samples
+  (``[{"t", "p": [3], "r"}, ...]``: arrival s since the start, position m, radius m or
+  null), ``compute_s`` s the tick's work without the bus, ``overrun`` 0/1;
 - ``event``: ``name`` (``ramp``, ``throw``, ``outcome``, ``fault``, ``exit``...) and its fields;
 - ``summary`` (last line of a run that ended, however it ended): the end-of-run figures.
 
@@ -201,8 +202,10 @@ class RunRecord:
     rad; ``qd`` (n, n_joints) rad/s; ``limited``, ``non_finite``, ``blind``, ``faults``
     (n, n_joints) bool; ``sphere_p`` (n, 3) m and ``sphere_r`` (n,) m, the estimate the
     policy saw, NaN in ticks without one; ``samples`` (n,) tracker samples accepted;
-    ``compute_s`` (n,) s; ``overrun`` (n,) bool. ``events`` in order; ``summary`` None
-    for a run that did not end (a kill).
+    ``compute_s`` (n,) s; ``overrun`` (n,) bool. Every tracker sample of the run, in
+    arrival order: ``tracker_t`` (m,) s its arrival since the start and ``tracker_p``
+    (m, 3) m its position (none in a log written before samples were logged). ``events``
+    in order; ``summary`` None for a run that did not end (a kill).
     """
 
     path: Path
@@ -222,6 +225,8 @@ class RunRecord:
     samples: np.ndarray
     compute_s: np.ndarray
     overrun: np.ndarray
+    tracker_t: np.ndarray
+    tracker_p: np.ndarray
     events: tuple[dict[str, Any], ...]
     summary: dict[str, Any] | None
 
@@ -234,6 +239,12 @@ class RunRecord:
     def period_s(self) -> float:
         """Return the control period the run aimed at, s."""
         return 1.0 / float(self.header["rate_hz"])
+
+    @property
+    def tracker_latency_s(self) -> float:
+        """Return the capture-to-arrival latency the run's estimator compensated, s (0 for
+        a header without the runtime config)."""
+        return float(self.header.get("config", {}).get("estimator", {}).get("latency_s", 0.0))
 
     def check_joints(self, joint_names: tuple[str, ...], description: str) -> None:
         """Raise RunLogReadError unless the run's joints are ``joint_names`` (``description``'s)."""
@@ -286,6 +297,10 @@ def read_run(path: Path) -> RunRecord:
         columns["sphere_p"] = np.array([s["p"] if s else [np.nan] * 3 for s in spheres],
                                        dtype=float).reshape(len(ticks), 3)
         columns["sphere_r"] = np.array([s["r"] if s else np.nan for s in spheres], dtype=float)
+        samples = [s for r in ticks for s in r.get("tracker", ())]
+        columns["tracker_t"] = np.array([s["t"] for s in samples], dtype=float)
+        columns["tracker_p"] = np.array([s["p"] for s in samples], dtype=float).reshape(
+            len(samples), 3)
     except KeyError as exc:
         raise RunLogReadError(f"{path}: a tick has no field {exc.args[0]!r}; is it a log of "
                           "this version of `hil run`?") from None

@@ -38,6 +38,27 @@ def test_the_log_reads_back_as_arrays_tick_by_tick(run_log: Path) -> None:
     assert record.summary is not None and record.summary["ticks"] == n
 
 
+def test_the_log_holds_the_tracker_samples_and_the_estimate_lies_on_them(run_log: Path) -> None:
+    record = read_run(run_log)
+    m = int(record.samples.sum())
+    assert m > 50 and record.tracker_t.shape == (m,) and record.tracker_p.shape == (m, 3)
+    polled = np.repeat(np.arange(len(record.t)), record.samples)  # the tick of each sample
+    assert np.all(record.tracker_t <= record.t[polled] + 1e-9)  # arrived by its tick
+    assert np.all(np.diff(record.tracker_t) >= 0)
+    # Where the policy saw an estimate on both sides of a sample's capture time, the
+    # estimate there is the sample but for the tracker's noise (3 mm an axis).
+    captured = record.tracker_t - record.tracker_latency_s
+    after = np.searchsorted(record.t, captured)
+    seen = np.isfinite(record.sphere_p[:, 0])
+    both = (after > 0) & (after < len(record.t))
+    both[both] &= seen[after[both] - 1] & seen[after[both]]
+    before, after = after[both] - 1, after[both]
+    w = ((captured[both] - record.t[before]) / (record.t[after] - record.t[before]))[:, None]
+    estimate = (1 - w) * record.sphere_p[before] + w * record.sphere_p[after]
+    error = np.linalg.norm(record.tracker_p[both] - estimate, axis=1)
+    assert both.sum() > 50 and np.median(error) < 0.01 and error.max() < 0.03
+
+
 def test_a_log_cut_off_by_a_kill_still_reads(run_log: Path, tmp_path: Path) -> None:
     lines = run_log.read_text().splitlines()
     cut = tmp_path / "cut.log.jsonl"
