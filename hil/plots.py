@@ -7,8 +7,9 @@ description the run used:
 - ``joints_vs_limits.png``: each joint's measured angle (deg) inside its position limits;
 - ``commanded_vs_measured.png``: each joint's policy target, the command the limiter let
   through and the measured angle (deg), with the ticks the limiter changed marked;
-- ``tracker_vs_estimate.png``: the sphere estimate the policy saw (x, y, z in the rig
-  frame, m), the ticks in which tracker samples arrived, and each throw's outcome;
+- ``tracker_vs_estimate.png``: the tracker's samples at their capture time and the sphere
+  estimate the policy saw (x, y, z in the rig frame, m), the number of samples that
+  arrived each tick, and each throw's outcome;
 - ``tick_timing.png``: the interval between ticks against the period, and each tick's
   compute time (ms), overruns marked.
 
@@ -101,12 +102,22 @@ def plot_commanded_vs_measured(record: RunRecord, out: Path) -> Path:
 
 
 def plot_tracker_vs_estimate(record: RunRecord, out: Path) -> Path:
-    """Write the sphere estimate, the tracker's sample arrivals and the outcomes to ``out``."""
+    """Write the tracker's samples, the sphere estimate, the samples per tick and the
+    outcomes to ``out``; return ``out``.
+
+    A sample is drawn at its capture time (arrival less the latency the estimator
+    compensated), where the estimate of the same moment should lie on it.
+    """
     figure, axes = _figure(4, 1, 1.8)
     arrived = record.samples > 0
+    captured = record.tracker_t - record.tracker_latency_s
     for k, (axis, name) in enumerate(zip(axes[:3, 0], "xyz", strict=True)):
-        axis.plot(record.t, record.sphere_p[:, k], color=MEASURED_COLOUR, lw=1.2)
-        axis.set_ylabel(f"estimate {name} (m)")
+        axis.plot(record.t, record.sphere_p[:, k], color=MEASURED_COLOUR, lw=1.2,
+                  label="estimate")
+        axis.plot(captured, record.tracker_p[:, k], ".", color=COMMAND_COLOUR, ms=3,
+                  label="tracker sample")
+        axis.set_ylabel(f"{name} (m)")
+    axes[0, 0].legend(fontsize=7, loc="upper left")
     samples_axis = axes[3, 0]
     samples_axis.vlines(record.t[arrived], 0, record.samples[arrived], color=COMMAND_COLOUR,
                         lw=1)
