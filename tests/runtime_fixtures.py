@@ -22,9 +22,9 @@ from hil.dynamixel.units import ticks_to_rad
 from hil.emulator.chain import EmulatedChain
 from hil.emulator.serial_port import EmulatedPortHandler
 from hil.emulator.servo import EmulatedServo
+from hil.run_config import load_run_config
 from hil.runlog import read_log
-from hil.safety import SafetyConfig, SafetyLimits
-from sim.description import load_description
+from hil.safety import SafetyLimits
 from tests.dynamixel_fixtures import rig_firmware
 
 
@@ -81,8 +81,9 @@ def free_udp_port() -> int:
 
 
 def rig_limits() -> SafetyLimits:
-    """Return the safety limits ``hil run`` uses for the rig."""
-    return SafetyLimits.from_description(load_description("rig"), SafetyConfig())
+    """Return the safety limits ``hil run`` uses for the rig (the shipped runtime config's)."""
+    config, desc = load_run_config()
+    return SafetyLimits.from_description(desc, config.safety)
 
 
 @dataclass
