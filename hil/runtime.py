@@ -307,6 +307,8 @@ def prepare(options: RunOptions, backend: Backend | None = None) -> PreparedRun:
         print(f"note: the policy was trained at {1 / desc.control_period:g} Hz; running at "
               f"{config.loop.rate_hz:g} Hz")
     backend = backend or _backend(options, config, desc, period)
+    limits = SafetyLimits.from_description(desc, config.safety)
+    clock = RealClock() if options.realtime else VirtualClock()
     rng = np.random.default_rng(options.seed)
     tracking = _tracking(options, tracker, twin, task, rng, config.tracker)
     log_path = options.log or _default_log()
@@ -322,10 +324,8 @@ def prepare(options: RunOptions, backend: Backend | None = None) -> PreparedRun:
     except OSError as exc:
         tracking.close()
         raise RunRefused(str(exc)) from exc
-    return PreparedRun(options, config, twin, task, runner, backend,
-                       SafetyLimits.from_description(desc, config.safety),
-                       RealClock() if options.realtime else VirtualClock(), rng, tracking,
-                       BallisticEstimator(config.estimator), log)
+    return PreparedRun(options, config, twin, task, runner, backend, limits, clock, rng,
+                       tracking, BallisticEstimator(config.estimator), log)
 
 
 @dataclass(frozen=True)
