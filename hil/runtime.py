@@ -369,8 +369,7 @@ class PreparedRun:
         Every ending, Ctrl-C and SIGTERM included, becomes the outcome's code and message
         (module docstring), the rig in its safe state and the summary logged.
         """
-        if on_tick is not None and self.options.viewer:
-            raise ValueError("on_tick: the viewer refreshes on every tick; give no hook")
+        assert on_tick is None or not self.options.viewer, "the viewer has its own on_tick"
         progress = _Progress(self.tracking)
         sleep: Callable[[float], None] = time.sleep if self.options.realtime else _no_sleep
         period = self.config.loop.period

@@ -60,6 +60,16 @@ class UptimeClock(VirtualClock):
         super().__init__(start=1e7)
 
 
+def test_a_prepared_run_calls_its_tick_hook_every_tick(tmp_path: Path, capsys) -> None:
+    prepared = runtime.prepare(runtime.RunOptions(
+        policy="still", realtime=False, duration_s=0.2, log=tmp_path / "run.log.jsonl"))
+    seen: list[float] = []
+    outcome = prepared.run(on_tick=lambda now, decision, estimate: seen.append(now))
+    assert outcome.code == 0 and outcome.message == "" and outcome.log_failed is None
+    assert len(seen) == outcome.summary["ticks"] == 10
+    assert read_log(outcome.log_path)[-1] == {"kind": "summary", **outcome.summary}
+
+
 @pytest.mark.parametrize("clock", [VirtualClock, UptimeClock])
 def test_ten_seconds_of_policy_run_without_realtime(tmp_path: Path, capsys, monkeypatch,
                                                     linear_policy: Path,  # noqa: F811
