@@ -43,5 +43,5 @@ tracker:                    # the simulated tracker's imperfections (--tracker s
   latency_s: 0.02           # s: capture-to-arrival delay
   dropout: 0.0              # probability that a sample is lost
 
-dynamixel:                  # the dynamixel backend (hil/backends/dynamixel.py; the bus: --config)
-  fault_timeout_s: 0.05     # s: how long a bus error may persist, retried, before the run stops (exit 3)
+dynamixel:                  # the dynamixel backend (hil/backends/dynamixel.py); its bus: --config
+  fault_timeout_s: 0.05     # s: a bus error persisting this long, retried, stops the run (exit 3)
