@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from hil import runtime
 from hil.backend import JointCommand, JointState
 from hil.backends.sim import SimBackend
 from hil.cli import main
-from hil.commands import run as run_command
 from hil.loop import VirtualClock
 from hil.runlog import read_log
 from hil.safety import limit
@@ -60,11 +60,21 @@ class UptimeClock(VirtualClock):
         super().__init__(start=1e7)
 
 
+def test_a_prepared_run_calls_its_tick_hook_every_tick(tmp_path: Path, capsys) -> None:
+    prepared = runtime.prepare(runtime.RunOptions(
+        policy="still", realtime=False, duration_s=0.2, log=tmp_path / "run.log.jsonl"))
+    seen: list[float] = []
+    outcome = prepared.run(on_tick=lambda now, decision, estimate: seen.append(now))
+    assert outcome.code == 0 and outcome.message == "" and outcome.log_failed is None
+    assert len(seen) == outcome.summary["ticks"] == 10
+    assert read_log(outcome.log_path)[-1] == {"kind": "summary", **outcome.summary}
+
+
 @pytest.mark.parametrize("clock", [VirtualClock, UptimeClock])
 def test_ten_seconds_of_policy_run_without_realtime(tmp_path: Path, capsys, monkeypatch,
                                                     linear_policy: Path,  # noqa: F811
                                                     clock: type[VirtualClock]) -> None:
-    monkeypatch.setattr(run_command, "VirtualClock", clock)
+    monkeypatch.setattr(runtime, "VirtualClock", clock)
     result = run_hil(["--policy", str(linear_policy), "--no-realtime", "--duration", "10",
                       "--seed", "3"], tmp_path / "run.log.jsonl", capsys)
     assert result.code == 0, result.message
