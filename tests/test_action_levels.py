@@ -23,7 +23,7 @@ from sim.vec_env import DodgeVecEnv
 SMALL = {"steps": 6144, "n_envs": 16, "n_steps": 64, "batch_size": 512, "n_epochs": 2,
          "checkpoint_every": 4096, "net_arch": (32, 32), "demo_throws": 2, "demo_epochs": 5,
          "demo_teacher": "planner", "demo_rounds": 2, "action_levels": True,
-         "guide_minibatches": 3}
+         "guide_minibatches": 3, "critic_warmup_steps": 0}
 
 
 def test_levels_map_to_values_and_back() -> None:
@@ -114,6 +114,11 @@ def test_guidance_clones_before_each_rollout_fewer_as_the_run_goes_on() -> None:
         callback.on_rollout_start()
         counts.append(len(losses) - before)
     assert counts == [10, 5, 0, 0]
+    waiting = guidance(cloning, config.replace({"critic_warmup_steps": 400}))
+    waiting.init_callback(model)
+    before = len(losses)
+    waiting.on_rollout_start()  # at step 0, inside the warm-up: the actor is held
+    assert len(losses) == before
     assert losses[-1] < losses[0]  # the cross-entropy of the planner's levels falls
 
 

@@ -67,7 +67,8 @@ def test_cloning_fits_the_actor_and_takes_the_demonstrations_statistics(twin: Tw
 
     demos = demonstrate(twin, load_config("rig"), 6, np.random.default_rng(1), nthread=1)
     assert demos.throws >= 2
-    config = TrainConfig.load("rig").replace({"n_envs": 4, "net_arch": (32, 32)})
+    config = TrainConfig.load("rig").replace({"n_envs": 4, "net_arch": (32, 32),
+                                              "action_levels": False})
     model = PPO("MlpPolicy", make_env("rig", config, 0), n_steps=16, batch_size=64,
                 policy_kwargs={"net_arch": [32, 32]}, device="cpu", seed=0)
     normalize = model.get_vec_normalize_env()

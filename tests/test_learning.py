@@ -35,8 +35,11 @@ def test_training_writes_model_statistics_checkpoints_and_summary(run_dir: Path)
         "step_0_demonstrated", "step_2048", "step_4096"]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["seed"] == 3 and summary["steps_per_s"] > 0
-    # demo_throws 2, but a 4,096-step run demonstrates one throw per 3,000 steps at most
-    assert summary["demonstrations"]["throws"] == 1
+    # demo_throws 2, but a 4,096-step run demonstrates one throw per 3,000 steps at most,
+    # in each of the rig's DAgger rounds
+    rounds = TrainConfig.load("rig").demo_rounds
+    assert summary["demonstrations"]["throws"] == rounds
+    assert len(summary["demonstrations"]["driver_dodge_rate_per_round"]) == rounds
     assert list((run_dir / "tb").glob("*/events.out.tfevents.*"))
 
 
