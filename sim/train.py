@@ -460,10 +460,8 @@ def sharpen(model: Any, temperature: float) -> None:
     """Divide a level policy's logits by ``temperature`` (nothing for a Gaussian policy).
 
     Cloned by cross-entropy, a level policy is as unsure as its teacher's labels: sampled
-    each tick, its levels chatter between choices, and the body it drives fell in 17% of
-    training episodes that its most likely levels, as run in evaluation, did not. A
-    temperature below 1 keeps each level's rank (the same deterministic policy) and makes
-    PPO explore around it.
+    each tick, its levels chatter between choices. A temperature below 1 keeps each
+    level's rank (the same deterministic policy) and makes PPO explore around it.
     """
     import torch
     from gymnasium.spaces import MultiDiscrete

@@ -35,7 +35,7 @@ def _head(rig: Twin) -> np.ndarray:
 
 def test_grid_starts_at_neutral_and_holds_the_ceiling_poses() -> None:
     grid = candidate_grid()
-    assert grid.shape == (486, 7)
+    assert grid.shape == (3 * 3**5, 7)  # the crouch off, half, full; 5 joints at 3 levels
     assert not grid[0].any()
     assert len(np.unique(grid, axis=0)) == len(grid)
 
@@ -111,8 +111,11 @@ def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None
     # Full crouch, waist pitched back and rolled: let go while the crouch still goes down,
     # the return tips the body over; let go once it has settled, it does not.
     pose = np.array([1, 0, -1, -1, 0, 0, 0], dtype=np.float32)
-    early, late = release_margins(human, pose, np.array([0.3, 0.8]))
+    early, late = release_margins(human, pose, np.array([0.3, 0.8]), damping_scales=(1.0,))
     assert early < 0 < late
+    # A servo twice as damped lags on the way back: the settled crouch tips over too, and
+    # the planner's check, which holds for both, refuses it either way.
+    assert (release_margins(human, pose, np.array([0.3, 0.8])) < 0).all()
 
 
 def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
