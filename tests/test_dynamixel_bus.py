@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import re
+import time
 
 import numpy as np
 import pytest
 
-from hil.dynamixel.bus import DynamixelBus
+from hil.dynamixel.bus import (
+    STATE_LENGTH,
+    STATUS_BYTES,
+    SYNC_READ_BYTES,
+    DynamixelBus,
+)
 from hil.dynamixel.control_table import XL430_W250, XM430_W350, Reg
 from hil.dynamixel.errors import (
     CommTimeoutError,
@@ -18,7 +24,7 @@ from hil.dynamixel.errors import (
     VerifyError,
 )
 from hil.dynamixel.units import rad_to_ticks
-from hil.emulator.chain import EmulatedChain
+from hil.emulator.chain import EmulatedChain, Wire
 from hil.emulator.faults import Fault, FaultKind
 from hil.emulator.serial_port import EmulatedPortHandler
 from hil.emulator.servo import EmulatedServo
@@ -142,6 +148,54 @@ def test_dropped_replies_time_out_after_counted_retries() -> None:
     assert bus.stats.retries == 2
     assert bus.stats.timeouts == 3
     assert bus.stats.fast_fallbacks == 3
+
+
+def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None:
+    bus, chain, _ = emulated_bus()
+    chain.inject(Fault(FaultKind.DROP_REPLY, 3, count=None))
+    start = time.monotonic()
+    with pytest.raises(CommTimeoutError, match=r"'left_hip_pitch' \(id 3\): state read failed "
+                       r"after \d+ tries"):
+        bus.read_state(persist_s=0.05)
+    elapsed = time.monotonic() - start
+    # With the SDK's own timeout (34 ms a missing reply, twice a try: fast, then plain
+    # sync read) the three tries took 216 ms; now each try fits the measured latency.
+    # The bound leaves room for a loaded machine holding the test up.
+    assert elapsed < 0.15, elapsed
+    assert bus.stats.retries >= 2 and bus.stats.timeouts == bus.stats.retries + 1
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.016])
+def test_the_state_read_waits_as_long_as_the_measured_latency_needs(latency_s: float) -> None:
+    config = rig_firmware()
+    chain = EmulatedChain.from_config(config, wire=Wire(config.bus.baud_rate, latency_s))
+    bus = DynamixelBus(config, EmulatedPortHandler(chain))
+    bus.connect(scan_for_unexpected=False)
+    # The pings at connect measured the latency timer (and no more than a few ms of host).
+    assert latency_s * 1000 <= bus.latency_ms < latency_s * 1000 + 5
+    timeout = bus.reply_timeout_ms(SYNC_READ_BYTES + N, (STATUS_BYTES + STATE_LENGTH) * N)
+    assert timeout == pytest.approx((26 + 228) * 0.01 + 2 * bus.latency_ms + 2)
+    for _ in range(25):  # healthy replies are never given up on (no false faults)
+        bus.read_state(persist_s=0.05)
+    assert bus.stats.timeouts == bus.stats.retries == bus.stats.fast_fallbacks == 0
+
+
+def test_an_isolated_servo_is_off_and_left_out_of_the_per_tick_transfers() -> None:
+    bus, chain, _ = emulated_bus()
+    bus.set_torque(True)
+    goal = chain.servo(8).get(Reg.GOAL_POSITION)
+    bus.isolate(8)
+    assert [s.torque_enabled for s in chain.servos] == [True] * 7 + [False] + [True] * 4
+    bus.write_goal_positions(np.full(N, 0.1))
+    state = bus.read_state()
+    assert np.isnan(state.positions[7]) and np.isnan(state.velocities[7])
+    assert np.all(np.isfinite(np.delete(state.positions, 7)))
+    assert chain.servo(8).get(Reg.GOAL_POSITION) == goal  # it got no goal
+    assert chain.servo(1).get(Reg.GOAL_POSITION) == rad_to_ticks(0.1)
+    assert bus.isolated.tolist() == [False] * 7 + [True] + [False] * 4
+    assert bus.stats.fast_fallbacks == 0  # the fast sync read asks the other 11 only
+    bus.connect(scan_for_unexpected=False)
+    assert not bus.isolated.any()
 
 
 def test_a_corrupt_crc_is_retried_and_counted() -> None:

@@ -25,9 +25,14 @@ The API the runtime's dynamixel backend uses (all angles rad, speeds rad/s, arra
 - ``connect(scan_for_unexpected=True) -> dict[joint, ServoInfo]``: raises
   ``ServoMismatchError`` naming each missing servo, wrong model and unexpected ID.
   Fast Sync Read is used when configured and every servo's firmware has it (v45+).
-- ``read_state() -> BusState(positions, velocities, hardware_errors, timestamp_ns)``:
-  Present Velocity + Present Position (addresses 128..135) of all servos in one read;
-  a servo whose status carries the Alert bit gets its Hardware Error Status read too.
+- ``read_state(persist_s=None) -> BusState(positions, velocities, hardware_errors,
+  timestamp_ns)``: Present Velocity + Present Position (addresses 128..135) of all
+  servos in one read; a servo whose status carries the Alert bit gets its Hardware Error
+  Status read too. It waits for the replies ``reply_timeout_ms`` (the SDK's formula with
+  the latency ``connect`` measured, ``latency_ms``); with ``persist_s`` a failing read is
+  retried for that long instead of ``retries`` times.
+- ``isolate(servo_id)``: torque off on that servo alone (a sync write, no reply to wait
+  for) and leave it out of the per-tick reads (NaN) and writes (``isolated``).
 - ``write_goal_positions(q) -> np.ndarray``: rounds to ticks, clamps to each servo's
   position limits, sends one sync write; ``ValueError`` (nothing sent) for a wrong
   shape or a non-finite value.

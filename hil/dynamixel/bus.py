@@ -4,10 +4,19 @@ Everything goes through the SDK's ``PortHandler``, ``Protocol2PacketHandler``,
 ``GroupSyncWrite``, ``GroupSyncRead`` (including Fast Sync Read) and ``GroupBulkRead``;
 the bus adds joint names, units, typed errors and bounded, counted retries. Pass a
 ``port_handler`` to run the same code over another port (the emulator's, in tests).
+
+The per-tick state read waits for its replies as long as the adapter needs, not longer:
+the SDK's packet timeout is the bytes on the wire plus ``2 * LATENCY_TIMER + 2`` ms with
+``LATENCY_TIMER`` fixed at 16 ms (``dynamixel_sdk.port_handler.setPacketTimeout``), 34 ms
+of waiting for every reply that does not come, whatever the adapter. The bus uses the
+same formula with the latency it has: the kernel's latency timer of the port where it
+shows one, or what the pings at connect took beyond their bytes, whichever is larger.
 """
 
 from __future__ import annotations
 
+import functools
+import statistics
 import termios
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -28,6 +37,7 @@ from dynamixel_sdk import (
     PacketHandler,
     PortHandler,
 )
+from dynamixel_sdk.port_handler import LATENCY_TIMER
 
 from hil.dynamixel.config import FirmwareConfig, ServoConfig
 from hil.dynamixel.control_table import (
@@ -48,6 +58,7 @@ from hil.dynamixel.errors import (
     TransferError,
     VerifyError,
 )
+from hil.dynamixel.latency import latency_timer_ms
 from hil.dynamixel.units import (
     rad_to_ticks,
     ticks_to_rad,
@@ -62,6 +73,17 @@ STATE_ADDRESS = 128
 STATE_LENGTH = 8
 GOAL_ADDRESS = 116
 GOAL_LENGTH = 4
+# Bytes of the packets (Protocol 2.0): a ping and its status; a (fast) sync read of
+# STATE_LENGTH bytes from n servos is SYNC_READ_BYTES + n bytes, answered by n status
+# packets of STATUS_BYTES + STATE_LENGTH, or by one packet of FAST_HEADER_BYTES plus
+# STATE_LENGTH + 4 (error, ID, CRC) a servo.
+PING_BYTES = 10
+PING_STATUS_BYTES = 14
+SYNC_READ_BYTES = 14
+STATUS_BYTES = 11
+FAST_HEADER_BYTES = 8
+SDK_SLACK_MS = 2.0
+"""The SDK's slack over twice the latency timer in its packet timeout, ms."""
 # Status error number 3: the servo saw a corrupted instruction, so sending it again helps.
 _RETRYABLE_STATUS = 3
 
@@ -151,6 +173,11 @@ class DynamixelBus:
     Lifecycle: ``connect()`` (opens and checks, moves nothing) -> ``apply_config()``
     when needed -> ``set_torque(True)`` -> per tick ``write_goal_positions(q)`` and
     ``read_state()`` -> ``set_torque(False)`` -> ``close()``; a ``with`` block closes.
+
+    ``latency_ms`` ms: the adapter latency the state read allows for (the SDK's 16 ms until
+    ``connect`` measures it). ``isolated`` (n,) bool: servos ``isolate`` turned off and
+    left out of the per-tick reads and writes (until the next ``connect``). ``sleep`` and
+    ``clock`` (monotonic s) pace reboots and time ``persist_s``.
     """
 
     def __init__(
@@ -158,20 +185,30 @@ class DynamixelBus:
         config: FirmwareConfig,
         port_handler: PortHandler | None = None,
         sleep: Callable[[float], None] = time.sleep,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.config = config
         self.port = port_handler if port_handler is not None else PortHandler(config.bus.port)
         self.packet = PacketHandler(2.0)
         self.stats = BusStats()
         self.fast_sync_read = config.bus.fast_sync_read
+        self.latency_ms = float(LATENCY_TIMER)
         self._sleep = sleep
+        self._clock = clock
         self._ids = np.array(config.ids)
         self._joint_of = {s.id: s.joint for s in config.servos}
         self._lower = np.array([s.min_position_ticks for s in config.servos])
         self._upper = np.array([s.max_position_ticks for s in config.servos])
+        self._ping_latencies_ms: list[float] = []
+        self._include(np.zeros(len(self._ids), dtype=bool))
+
+    def _include(self, isolated: np.ndarray) -> None:
+        """Build the per-tick groups of the servos not ``isolated`` (n,) bool."""
+        self.isolated = isolated
+        self._active_ids = [int(i) for i in self._ids[~isolated]]
         self._goal_group = GroupSyncWrite(self.port, self.packet, GOAL_ADDRESS, GOAL_LENGTH)
         self._state_group = GroupSyncRead(self.port, self.packet, STATE_ADDRESS, STATE_LENGTH)
-        for servo_id in config.ids:
+        for servo_id in self._active_ids:
             self._goal_group.addParam(servo_id, [0] * GOAL_LENGTH)
             self._state_group.addParam(servo_id)
 
@@ -196,6 +233,8 @@ class DynamixelBus:
         """
         open_port(self.port, self.config.bus.baud_rate)
         self.stats = BusStats()
+        self._include(np.zeros(len(self._ids), dtype=bool))
+        self._ping_latencies_ms = []
         infos: dict[str, ServoInfo] = {}
         problems: list[str] = []
         for servo in self.config.servos:
@@ -229,6 +268,9 @@ class DynamixelBus:
             for s in self.config.servos
         ):
             self.fast_sync_read = False
+        # The median: one ping delayed by the host (a loaded CPU) does not set the timeout.
+        measured = statistics.median(self._ping_latencies_ms)
+        self.latency_ms = max(measured, latency_timer_ms(self.port.getPortName()) or 0)
         self._sync_write_register(Reg.BUS_WATCHDOG, [0] * len(self._ids))
         return infos
 
@@ -380,12 +422,14 @@ class DynamixelBus:
         }
 
     # -- per tick -----------------------------------------------------------------------
-    def write_goal_positions(self, positions: np.ndarray) -> np.ndarray:
+    def write_goal_positions(self, positions: np.ndarray,
+                             persist_s: float | None = None) -> np.ndarray:
         """Send goal positions (n,) rad, canonical order, in one sync write.
 
         Goals are rounded to ticks and clamped to each servo's position limits (as the
-        firmware would clamp them); returns the goals sent, (n,) rad. ValueError for a
-        wrong shape or a non-finite value: nothing is sent.
+        firmware would clamp them); returns the goals sent, (n,) rad. Isolated servos get
+        none. ValueError for a wrong shape or a non-finite value: nothing is sent.
+        ``persist_s``: see ``_retry``.
         """
         goals = np.asarray(positions, dtype=float)
         if goals.shape != self._ids.shape or not np.all(np.isfinite(goals)):
@@ -394,23 +438,33 @@ class DynamixelBus:
                 f"order {', '.join(self.config.joint_names)}; got {positions!r}"
             )
         ticks = np.clip(rad_to_ticks(goals), self._lower, self._upper)
-        for servo_id, value in zip(self._ids, ticks, strict=True):
+        for servo_id, value in zip(self._ids[~self.isolated], ticks[~self.isolated],
+                                   strict=True):
             self._goal_group.changeParam(int(servo_id), list(int(value).to_bytes(4, "little")))
-        self._retry("goal sync write", None, lambda: _Attempt(self._goal_group.txPacket()))
+        if self._active_ids:
+            self._retry("goal sync write", None, lambda: _Attempt(self._goal_group.txPacket()),
+                        persist_s)
         return ticks_to_rad(ticks.astype(float))
 
-    def read_state(self) -> BusState:
+    def read_state(self, persist_s: float | None = None) -> BusState:
         """Read present position and velocity of every servo in one (fast) sync read.
 
         A servo whose status carries the Alert bit has its Hardware Error Status read as
         well (one more transfer, only then). Failures of the fast read fall back to a
-        plain sync read, which names the servo that does not answer.
+        plain sync read, which names the servo that does not answer. Each waits for its
+        replies ``reply_timeout_ms``. Isolated servos are not read: NaN position and
+        velocity. ``persist_s``: see ``_retry``.
         """
-        data, errors = self._retry("state read", None, self._read_once)
-        positions = np.empty(len(self._ids))
-        velocities = np.empty(len(self._ids))
+        data: dict[int, bytes] = {}
+        errors: dict[int, int] = {}
+        if self._active_ids:
+            data, errors = self._retry("state read", None, self._read_once, persist_s)
+        positions = np.full(len(self._ids), np.nan)
+        velocities = np.full(len(self._ids), np.nan)
         hardware = np.zeros(len(self._ids), dtype=np.int64)
         for i, servo in enumerate(self.config.servos):
+            if self.isolated[i]:
+                continue
             raw = data[servo.id]
             velocities[i] = to_signed(int.from_bytes(raw[0:4], "little"), 4)
             positions[i] = to_signed(int.from_bytes(raw[4:8], "little"), 4)
@@ -424,6 +478,33 @@ class DynamixelBus:
             timestamp_ns=time.monotonic_ns(),
         )
 
+    def reply_timeout_ms(self, request_bytes: int, reply_bytes: int) -> float:
+        """Return how long a read waits for its replies, ms, from the end of the request.
+
+        The SDK's packet timeout with the measured ``latency_ms`` for its fixed 16 ms: the
+        request's and replies' bytes on the wire, twice the latency (a reply can straddle
+        two runs of an FTDI latency timer) and 2 ms, plus each replying servo's Return
+        Delay Time.
+        """
+        wire_ms = self.port.tx_time_per_byte * (request_bytes + reply_bytes)
+        delay_ms = len(self._active_ids) * self.config.bus.return_delay_time_us / 1000
+        return wire_ms + delay_ms + 2 * self.latency_ms + SDK_SLACK_MS
+
+    def isolate(self, servo_id: int) -> None:
+        """Turn torque off on servo ``servo_id`` at once and leave it out from now on.
+
+        One sync write of Torque Enable = 0 to that servo alone: a sync write has no status
+        packet (e-manual, Protocol 2.0: only Ping, Sync Read and Bulk Read answer the
+        broadcast ID), so a servo that hears but no longer answers obeys it, nothing waits
+        for a reply that will not come, and the others keep their torque. From then on the
+        per-tick reads and writes skip it (``isolated``) until the next ``connect``.
+        """
+        index = self.config.ids.index(servo_id)
+        self._sync_write_register(Reg.TORQUE_ENABLE, [0], ids=[servo_id])
+        isolated = self.isolated.copy()
+        isolated[index] = True
+        self._include(isolated)
+
     def raise_for_alerts(self, state: BusState) -> None:
         """Raise HardwareAlertError for the first servo of ``state`` with a hardware error."""
         for servo, bits in zip(self.config.servos, state.hardware_errors, strict=True):
@@ -434,23 +515,32 @@ class DynamixelBus:
         # The SDK's GroupSyncRead sends the request, but its receive side drops each
         # servo's error byte, where the Alert bit arrives; so the replies are taken with
         # the packet handler's own readRx / fastSyncReadRx.
-        n = len(self._ids)
+        # The SDK sets its own packet timeout in the request's Tx; each is replaced here,
+        # before the replies are waited for (see the module docstring).
+        n = len(self._active_ids)
+        request = SYNC_READ_BYTES + n
         if self.fast_sync_read:
             result = self._state_group.fastSyncReadTxPacket()
             if result == COMM_SUCCESS:
-                raw, result, _ = self.packet.fastSyncReadRx(
-                    self.port, BROADCAST_ID, (STATE_LENGTH + 4) * n
-                )
+                timeout_ms = self.reply_timeout_ms(
+                    request, FAST_HEADER_BYTES + (STATE_LENGTH + 4) * n)
+                self.port.setPacketTimeoutMillis(timeout_ms)
+                raw, result, _ = self._receive(timeout_ms, lambda: self.packet.fastSyncReadRx(
+                    self.port, BROADCAST_ID, (STATE_LENGTH + 4) * n))
             if result == COMM_SUCCESS:
                 return self._parse_fast(bytes(raw))
             self.stats.fast_fallbacks += 1
         result = self._state_group.txPacket()
+        timeout_ms = self.reply_timeout_ms(request, (STATUS_BYTES + STATE_LENGTH) * n)
+        if result == COMM_SUCCESS:
+            self.port.setPacketTimeoutMillis(timeout_ms)
         data: dict[int, bytes] = {}
         errors: dict[int, int] = {}
-        for servo_id in self.config.ids:
+        for servo_id in self._active_ids:
             if result != COMM_SUCCESS:
                 break
-            raw, result, error = self.packet.readRx(self.port, servo_id, STATE_LENGTH)
+            raw, result, error = self._receive(timeout_ms, functools.partial(
+                self.packet.readRx, self.port, servo_id, STATE_LENGTH))
             if result == COMM_SUCCESS:
                 data[servo_id], errors[servo_id] = bytes(raw), error
                 if error & ~ALERT_BIT:
@@ -459,22 +549,39 @@ class DynamixelBus:
                 return _Attempt(result, servo_id=servo_id)
         return _Attempt(result, value=(data, errors))
 
+    def _receive(self, timeout_ms: float, receive: Callable[[], tuple[Any, int, int]]
+                 ) -> tuple[Any, int, int]:
+        """Return ``receive()`` (an SDK receive: data, result, error), taken once more when
+        it timed out with bytes waiting, with a new packet timeout of ``timeout_ms`` ms.
+
+        The SDK reads the port, then looks at its timeout: a host held up between the two
+        (a loaded CPU: 7% of the reads at 2 ms of slack, load 3 on 2 cores) gives up on a
+        reply that arrived meanwhile. Those bytes are still in the port; only a reply that
+        has not come is a timeout.
+        """
+        raw, result, error = receive()
+        if result == COMM_RX_TIMEOUT and self.port.getBytesAvailable():
+            self.port.setPacketTimeoutMillis(timeout_ms)
+            raw, result, error = receive()
+        return raw, result, error
+
     def _parse_fast(self, raw: bytes) -> _Attempt:
         data: dict[int, bytes] = {}
         errors: dict[int, int] = {}
         block = STATE_LENGTH + 4  # error, id, data, CRC
-        if len(raw) < block * len(self._ids):
+        n = len(self._active_ids)
+        if len(raw) < block * n:
             # The SDK can report success with too little data (a stale or cut reply).
             return _Attempt(COMM_RX_CORRUPT)
-        for k in range(len(self._ids)):
+        for k in range(n):
             error, servo_id = raw[k * block], raw[k * block + 1]
-            if servo_id not in self._joint_of:
+            if servo_id not in self._active_ids:
                 return _Attempt(COMM_RX_CORRUPT)
             data[servo_id] = raw[k * block + 2 : k * block + 2 + STATE_LENGTH]
             errors[servo_id] = error
             if error & ~ALERT_BIT:
                 return _Attempt(COMM_SUCCESS, error, servo_id=servo_id)
-        if len(data) != len(self._ids):
+        if len(data) != n:
             return _Attempt(COMM_RX_CORRUPT)
         return _Attempt(COMM_SUCCESS, value=(data, errors))
 
@@ -513,19 +620,29 @@ class DynamixelBus:
         raw = self._retry(f"read {reg.name.value}", servo_id, attempt)
         return to_signed(raw, reg.size) if reg.signed else raw
 
-    def _sync_write_register(self, name: Reg, values: Sequence[int]) -> None:
-        """Write one register of every servo in one sync write (no replies)."""
+    def _sync_write_register(self, name: Reg, values: Sequence[int],
+                             ids: Sequence[int] | None = None) -> None:
+        """Write one register of every servo (or of ``ids``) in one sync write (no replies)."""
         reg = self.config.servos[0].model.register(name)
         group = GroupSyncWrite(self.port, self.packet, reg.address, reg.size)
-        for servo_id, value in zip(self.config.ids, values, strict=True):
+        for servo_id, value in zip(self.config.ids if ids is None else ids, values,
+                                   strict=True):
             group.addParam(
                 servo_id, list(to_unsigned(value, reg.size).to_bytes(reg.size, "little"))
             )
         self._retry(f"sync write {reg.name.value}", None, lambda: _Attempt(group.txPacket()))
 
     def _ping(self, servo_id: int) -> ServoInfo:
+        """Ping ``servo_id`` and read its firmware version; note how late the reply was."""
         def attempt() -> _Attempt:
+            start = time.perf_counter()
             model, result, error = self.packet.ping(self.port, servo_id)
+            if result == COMM_SUCCESS:
+                # Beyond its bytes: the adapter's latency (and the host's, the emulator's).
+                wire_ms = self.port.tx_time_per_byte * (PING_BYTES + PING_STATUS_BYTES)
+                self._ping_latencies_ms.append(
+                    max(0.0, (time.perf_counter() - start) * 1000 - wire_ms
+                        - self.config.bus.return_delay_time_us / 1000))
             return _Attempt(result, error & ~ALERT_BIT, value=model, servo_id=servo_id)
 
         model_number = self._retry("ping", servo_id, attempt)
@@ -534,13 +651,26 @@ class DynamixelBus:
         return ServoInfo(servo_id, model_number, version)
 
     # -- retries ------------------------------------------------------------------------
-    def _retry(self, operation: str, servo_id: int | None, attempt: Callable[[], _Attempt]) -> Any:
-        """Run ``attempt`` up to 1 + retries times; return its value or raise typed."""
+    def _retry(self, operation: str, servo_id: int | None, attempt: Callable[[], _Attempt],
+               persist_s: float | None = None) -> Any:
+        """Run ``attempt`` until it succeeds; return its value or raise typed.
+
+        It is tried 1 + ``retries`` times (bus file), or with ``persist_s`` s as long as
+        another try, taking as long as the shortest so far, still ends within ``persist_s``
+        of the first one's start: the error is then raised within that time of a
+        persistent fault, whatever the retries. A second try is made whenever time is left,
+        since the first may have been held up by the host (a loaded CPU), not the bus.
+        """
         tries = 1 + self.config.bus.retries
-        for number in range(tries):
+        start = self._clock()
+        shortest = float("inf")
+        number = 0
+        while True:
             self.stats.transfers += 1
             if number:
                 self.stats.retries += 1
+            number += 1
+            begun = self._clock()
             try:
                 outcome = attempt()
             except (serial.SerialException, OSError, termios.error) as exc:
@@ -553,21 +683,27 @@ class DynamixelBus:
                     "power (or the emulator stopped): plug it back, check `hil scan`, "
                     "and start again"
                 ) from exc
+            ended = self._clock()
+            shortest = min(shortest, ended - begun)
+            last = (number == tries if persist_s is None else ended - start >= persist_s
+                    or (number > 1 and ended + shortest - start > persist_s))
             who = outcome.servo_id if outcome.servo_id is not None else servo_id
             joint = self._joint_of.get(who) if who is not None else None
             if outcome.result == COMM_SUCCESS and not outcome.error & ~ALERT_BIT:
                 return outcome.value
             if outcome.result == COMM_SUCCESS:
                 self.stats.status_errors += 1
-                if outcome.error & ~ALERT_BIT != _RETRYABLE_STATUS or number == tries - 1:
+                if outcome.error & ~ALERT_BIT != _RETRYABLE_STATUS or last:
                     raise StatusPacketError(joint, who or 0, operation, outcome.error)
                 continue
             if outcome.result == COMM_RX_TIMEOUT:
                 self.stats.timeouts += 1
             elif outcome.result == COMM_RX_CORRUPT:
                 self.stats.corrupt += 1
+            if last:
+                break
         cause = self.packet.getTxRxResult(outcome.result).removeprefix("[TxRxResult] ")
-        where = f" after {tries} tries" if tries > 1 else ""
+        where = f" after {number} tries" if number > 1 else ""
         if who is None:
             raise TransferError(f"{operation} failed{where}: {cause}")
         error_type = CorruptPacketError if outcome.result == COMM_RX_CORRUPT else CommTimeoutError
