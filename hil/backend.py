@@ -175,10 +175,12 @@ class Terminated(BaseException):
 
 
 class LinkFault(Exception):
-    """Marks an error of the link itself (a bus fault past its timeout, a lost port).
+    """Marks an error of the link itself (a lost port, a transfer to all joints failing).
 
     No ramp can be carried over a failed link: when such an error ends a run, the
     shutdown skips the rest ramp and turns torque off at once (``ExitReport.ramp_skipped``).
+    A fault of some joints only is not one: the backend turns those off and reports them
+    in ``JointState.faults``, and the rest ramp holds them while the others ramp.
     """
 
 
@@ -226,20 +228,25 @@ class GuardedBackend:
         """Ramp to ``target`` (n,) rad at the limits' ramp speed, one tick per ``dt``.
 
         Returns the ticks sent and whether the target was reached within ``timeout_s``.
-        Used for the start-up ramp to neutral and the rest ramp at exit.
+        Used for the start-up ramp to neutral and the rest ramp at exit. Joints the first
+        read reports faulted (a servo torqued off after its fault) hold their command: the
+        others ramp, and the held ones count as reached and not as stuck.
         """
         if self.limiter is None:
             raise RuntimeError("ramp_to() before the rig was enabled; use it inside guarded()")
-        ramp = Ramp(self.limiter, target)
+        state = self.read()
+        held = state.faults
+        ramp = Ramp(self.limiter, np.where(held, self.limiter.command, target))
         max_ticks = max(1, math.ceil(timeout_s / self.dt - 1e-9))
         deadline = time.monotonic()
         ticks = 0
         while not ramp.done and ticks < max_ticks:
-            measured = self.read().positions
+            if ticks:  # the first tick uses the read that found the held joints
+                state = self.read()
             previous = self.limiter.command
-            command, _ = ramp.step(measured)
+            command, _ = ramp.step(state.positions)
             self.backend.write(JointCommand(command))
-            self.stuck.update(previous, measured)
+            self.stuck.update(previous, state.positions, held)
             ticks += 1
             deadline += self.dt
             self._sleep(max(0.0, deadline - time.monotonic()))

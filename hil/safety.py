@@ -430,7 +430,8 @@ class StuckMonitor:
     was sent (n,) rad for ``limits.stuck_time_s`` (in ticks of ``dt`` s) is stuck or
     blocked, or its servo has stopped obeying (a tripped Bus Watchdog holds it where it
     is). The limiter alone would only keep counting tracking ticks. Non-finite
-    measurements count as far.
+    measurements count as far, except on the joints ``held`` (n,) bool: those whose fault
+    the backend has reported already (their servo off and not read).
     """
 
     def __init__(self, limits: SafetyLimits, dt: float) -> None:
@@ -439,11 +440,14 @@ class StuckMonitor:
         self.ticks_needed = max(1, math.ceil(limits.stuck_time_s / dt - 1e-9))
         self.far_ticks = np.zeros(limits.n_joints, dtype=np.int64)
 
-    def update(self, command: np.ndarray, measured: np.ndarray) -> None:
+    def update(self, command: np.ndarray, measured: np.ndarray,
+               held: np.ndarray | None = None) -> None:
         """Count this tick; StuckJointError naming the joints past the time."""
         with np.errstate(invalid="ignore"):
             far = ~(np.abs(np.asarray(command) - np.asarray(measured))
                     <= self.limits.stuck_error)
+        if held is not None:
+            far &= ~held
         self.far_ticks = np.where(far, self.far_ticks + 1, 0)
         stuck = np.flatnonzero(self.far_ticks >= self.ticks_needed)
         if stuck.size:

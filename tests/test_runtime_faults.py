@@ -29,6 +29,7 @@ from tests.runtime_fixtures import (
     assert_servos_saw_safe_goals,
     emulated_backend,
     free_udp_port,
+    rig_limits,
     run_hil,
 )
 
@@ -94,12 +95,64 @@ def test_a_persisting_bus_error_stops_the_run_naming_the_servo(
     fault = Fault(kind, servo_id=5, at_s=FAULT_AT_S, count=None)
     result, chain, _ = _run(tmp_path, capsys, linear_policy, (fault,))
     _assert_ended_safely(result, chain, 3, "servo 'right_knee' (id 5)",
-                         "the safe state was not fully reached: disable failed",
-                         "still failing after 50 ms")
-    assert result.summary["exit"]["ramp_skipped"]  # no ramp over a failed bus
-    assert "no rest ramp (the bus failed)" in result.out
+                         "still failing after 50 ms", "torque off on that servo at once",
+                         # its torque off cannot be confirmed over its failing replies
+                         "the safe state was not fully reached: disable failed")
     assert cause in result.message.lower()
-    # The broadcast torque off reaches every servo, the faulty one included.
+    # One servo failed, not the bus: the others ramped to rest.
+    assert result.summary["exit"]["ramp_completed"]
+    assert not result.summary["exit"]["ramp_skipped"]
+    assert _torque_off_everywhere(chain)
+
+
+def _torque_off_times(chain: RecordingChain, servo_id: int) -> tuple[float, float]:
+    """Return when (emulator s) servo ``servo_id``'s torque went off, and every other's."""
+    index = [s.id for s in chain.servos].index(servo_id)
+    others = np.arange(len(chain.servos)) != index
+    faulty = next(t for t, torque in zip(chain.torque_at, chain.torque, strict=True)
+                  if t >= FAULT_AT_S and not torque[index])
+    rest = next(t for t, torque in zip(chain.torque_at, chain.torque, strict=True)
+                if t >= FAULT_AT_S and not torque[others].any())
+    return faulty, rest
+
+
+def test_a_silent_servo_is_torqued_off_within_the_fault_timeout(
+        tmp_path, capsys, linear_policy) -> None:  # noqa: F811
+    # waist_pitch hears but stops answering: it obeys the torque off sent to it alone.
+    fault = Fault(FaultKind.DROP_REPLY, servo_id=8, at_s=FAULT_AT_S, count=None)
+    result, chain, _ = _run(tmp_path, capsys, linear_policy, (fault,))
+    assert result.code == 3 and "servo 'waist_pitch' (id 8)" in result.message
+    off, _ = _torque_off_times(chain, 8)
+    # The target is the fault timeout (50 ms) plus one tick (20 ms); the bound leaves
+    # room for a loaded machine (figures: tools/bench_fault_reaction.py). It was 270 ms
+    # with the SDK's 34 ms wait for each missing reply and three tries of two reads.
+    assert off - FAULT_AT_S < 0.2, off - FAULT_AT_S
+
+
+@pytest.mark.parametrize("kind", [FaultKind.DROP_REPLY, FaultKind.CORRUPT_CRC,
+                                  FaultKind.HARDWARE_ERROR])
+def test_the_healthy_servos_ramp_to_rest_while_the_faulty_one_goes_off_at_once(
+        tmp_path, capsys, kind, linear_policy) -> None:  # noqa: F811
+    # A rest pose away from neutral, where the policy holds the rig: a ramp of ~1 s.
+    limits = rig_limits()
+    rest_pose = np.clip(0.3, limits.lower + 0.05, limits.upper - 0.05)
+    config = tmp_path / "run.yaml"
+    config.write_text(f"exit: {{rest_pose: {rest_pose.tolist()}}}\n")
+    fault = Fault(kind, servo_id=8, at_s=FAULT_AT_S, count=None)
+    result, chain, _ = _run(tmp_path, capsys, linear_policy, (fault,),
+                            extra=("--run-config", str(config)))
+    assert result.code == 3 and "servo 'waist_pitch' (id 8)" in result.message
+    off, rest = _torque_off_times(chain, 8)
+    exit_report = result.summary["exit"]
+    assert exit_report["ramp_completed"] and not exit_report["ramp_skipped"]
+    ramp_s = exit_report["ramp_ticks"] / 50.0
+    # The others kept torque on for the whole rest ramp after the faulty one went off.
+    assert rest - off >= ramp_s > 0.5, (rest - off, ramp_s)
+    healthy = np.array([s.id != 8 for s in chain.servos])
+    present = np.array([s.present_rad for s in chain.servos])
+    np.testing.assert_allclose(present[healthy], rest_pose[healthy], atol=0.01)  # at rest
+    assert abs(present[7] - rest_pose[7]) > 0.1  # waist_pitch did not follow the ramp
+    assert_servos_saw_safe_goals(chain, 50.0)
     assert _torque_off_everywhere(chain)
 
 

@@ -12,11 +12,15 @@ Lifecycle on the bus (``hil.dynamixel.bus.DynamixelBus``):
   when the host falls silent refuses the run; one that tripped in between says the host
   or adapter was too slow).
 - ``read``/``write``: one sync read / one sync write a tick. A failed transfer is
-  retried by the bus (``retries`` in the bus file) and then by the backend until
-  ``fault_timeout_s`` has passed since the first failure; past that it raises
-  ``BusFaultError`` naming the servo and cause, and the shutdown goes to torque off
-  without a rest ramp (a ``LinkFault``). Any hardware alert raises
-  ``HardwareAlertError`` at once (decoded, with the recovery).
+  retried by the bus for as long as a retry still ends within ``fault_timeout_s`` of the
+  first try, each waiting for its replies as long as the measured adapter latency needs
+  (``DynamixelBus.reply_timeout_ms``). Then the reaction is in proportion to the fault:
+  a servo that stays silent or garbled, or reports a hardware alert, is torqued off at
+  once and left out (``DynamixelBus.isolate``): it reads NaN with ``faults`` set, so the
+  shutdown's rest ramp holds it while the healthy servos ramp to rest, and the run stops
+  with ``ServoFaultError`` (or ``HardwareAlertError``, decoded, with the recovery) naming
+  servo and cause. A failure no one servo explains (the port lost, a transfer to all)
+  raises ``BusFaultError``: a ``LinkFault``, so torque goes off everywhere without a ramp.
 - ``disable``: one broadcast Torque Enable = 0 (every servo obeys, even one whose replies
   are lost), then torque and watchdog off servo by servo, confirming each; servos that do
   not confirm are named.
@@ -42,8 +46,8 @@ from hil.dynamixel.errors import (
     CommTimeoutError,
     CorruptPacketError,
     DynamixelError,
-    HardwareAlertError,
     PortLostError,
+    StatusPacketError,
 )
 
 T = TypeVar("T")
@@ -53,8 +57,13 @@ DEFAULT_FAULT_TIMEOUT_S = 0.05
 
 
 class BusFaultError(DynamixelError, LinkFault):
-    """A bus error persisted past the fault timeout, or the port is lost; the message names
-    servo and cause. The shutdown skips the rest ramp (``LinkFault``)."""
+    """The bus itself failed: the port is lost, or a transfer to every servo kept failing
+    past the fault timeout. The shutdown skips the rest ramp (``LinkFault``)."""
+
+
+class ServoFaultError(DynamixelError):
+    """One servo's replies kept failing past the fault timeout; it was torqued off and left
+    out, and the shutdown ramps the others to rest. The message names servo and cause."""
 
 
 def _cause(exc: BaseException) -> str:
@@ -73,7 +82,7 @@ class DynamixelBackend(Backend):
 
     ``fault_timeout_s`` s: how long failing transfers are retried within a tick.
     ``scan_for_unexpected``: at connect, also broadcast-ping for servos the config does
-    not list (~0.8 s). ``clock`` s: monotonic time for the fault timeout.
+    not list (~0.8 s). ``clock`` s: monotonic time for the fault timeout (the bus's).
     """
 
     def __init__(self, config: FirmwareConfig, port_handler: PortHandler,
@@ -83,10 +92,9 @@ class DynamixelBackend(Backend):
         if not fault_timeout_s >= 0:
             raise ValueError(f"fault timeout {fault_timeout_s} s; give a time >= 0")
         self.config = config
-        self.bus = DynamixelBus(config, port_handler)
+        self.bus = DynamixelBus(config, port_handler, clock=clock)
         self.fault_timeout_s = fault_timeout_s
         self.scan_for_unexpected = scan_for_unexpected
-        self._clock = clock
         self.sent: np.ndarray | None = None  # the goals last sent, (n,) rad
 
     @property
@@ -104,40 +112,54 @@ class DynamixelBackend(Backend):
         self.bus.set_torque(True)
 
     def read(self) -> JointState:
-        """Return the servos' state; raise on a persisting bus error or any hardware alert."""
-        state = self._persist("state read", self.bus.read_state)
-        self.bus.raise_for_alerts(state)
-        return JointState(state.positions, state.velocities, state.hardware_errors != 0,
-                          state.timestamp_ns)
+        """Return the servos' state; raise on a persisting bus error or any hardware alert.
+
+        Servos torqued off after a fault read NaN, with ``faults`` set.
+        """
+        state = self._persist(lambda: self.bus.read_state(self.fault_timeout_s))
+        alerts = [i for i in np.flatnonzero(state.hardware_errors) if not self.bus.isolated[i]]
+        if alerts:
+            for i in alerts:
+                self._isolate(self.config.servos[i].id)
+            self.bus.raise_for_alerts(state)
+        return JointState(state.positions, state.velocities,
+                          self.bus.isolated | (state.hardware_errors != 0), state.timestamp_ns)
 
     def write(self, command: JointCommand) -> None:
         """Send the goal positions in one sync write (retried up to the fault timeout)."""
-        self.sent = self._persist("goal sync write",
-                                  lambda: self.bus.write_goal_positions(command.positions))
+        self.sent = self._persist(
+            lambda: self.bus.write_goal_positions(command.positions, self.fault_timeout_s))
 
-    def _persist(self, what: str, transfer: Callable[[], T]) -> T:
-        """Run ``transfer`` until it succeeds or ``fault_timeout_s`` has passed.
+    def _persist(self, transfer: Callable[[], T]) -> T:
+        """Run ``transfer`` (retried by the bus up to the fault timeout); react to its failure.
 
-        The error raised names the first failure (the cause) and the last one.
+        A failure the bus pins on one servo torques that servo off and raises
+        ServoFaultError; any other raises BusFaultError.
         """
-        start = self._clock()
-        first: BaseException | None = None
-        while True:
-            try:
-                return transfer()
-            except HardwareAlertError:
-                raise
-            except PortLostError as exc:
-                raise BusFaultError(str(exc)) from exc  # no retry brings a port back
-            except (DynamixelError, serial.SerialException, OSError) as exc:
-                self._release_port()
-                first = first or exc
-                if self._clock() - start >= self.fault_timeout_s:
-                    last = "" if exc is first else f"; last: {_cause(exc)}"
-                    raise BusFaultError(
-                        f"{what}: {_cause(first)} (still failing after "
-                        f"{self.fault_timeout_s * 1000:.0f} ms{last}); check the servo's "
-                        "cable, power and ID, and the bus adapter") from exc
+        self._release_port()  # one thread: a transfer starting now has none in flight
+        try:
+            return transfer()
+        except (CommTimeoutError, CorruptPacketError, StatusPacketError) as exc:
+            self._isolate(exc.servo_id)
+            raise ServoFaultError(
+                f"{_cause(exc)} (still failing after {self.fault_timeout_s * 1000:.0f} ms): "
+                "torque off on that servo at once, the others ramp to rest; check the "
+                "servo's cable, power and ID") from exc
+        except PortLostError as exc:
+            raise BusFaultError(str(exc)) from exc  # no retry brings a port back
+        except DynamixelError as exc:
+            raise BusFaultError(
+                f"{_cause(exc)} (still failing after {self.fault_timeout_s * 1000:.0f} ms); "
+                "check the bus adapter, the cable to the first servo and the servo power"
+            ) from exc
+
+    def _isolate(self, servo_id: int) -> None:
+        """Torque servo ``servo_id`` off at once and leave it out (BusFaultError if the
+        port is lost meanwhile)."""
+        try:
+            self.bus.isolate(servo_id)
+        except PortLostError as exc:
+            raise BusFaultError(str(exc)) from exc
 
     def _release_port(self) -> None:
         """Clear the SDK's busy flag on the port.
