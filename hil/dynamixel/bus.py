@@ -655,11 +655,12 @@ class DynamixelBus:
                persist_s: float | None = None) -> Any:
         """Run ``attempt`` until it succeeds; return its value or raise typed.
 
-        It is tried 1 + ``retries`` times (bus file), or with ``persist_s`` s as long as
-        another try, taking as long as the shortest so far, still ends within ``persist_s``
-        of the first one's start: the error is then raised within that time of a
-        persistent fault, whatever the retries. A second try is made whenever time is left,
-        since the first may have been held up by the host (a loaded CPU), not the bus.
+        It is tried 1 + ``retries`` times (bus file), and with ``persist_s`` s for longer
+        while another try, taking as long as the shortest so far, still ends within
+        ``persist_s`` of the first one's start. A state read's tries take ~15 ms with a
+        1 ms latency timer, so a persistent fault is raised within a 50 ms ``persist_s``;
+        with a 16 ms timer a try takes ~75 ms and the retries are kept: one reply held up
+        by the host (a loaded CPU) is not a fault.
         """
         tries = 1 + self.config.bus.retries
         start = self._clock()
@@ -685,8 +686,8 @@ class DynamixelBus:
                 ) from exc
             ended = self._clock()
             shortest = min(shortest, ended - begun)
-            last = (number == tries if persist_s is None else ended - start >= persist_s
-                    or (number > 1 and ended + shortest - start > persist_s))
+            last = number >= tries and (persist_s is None
+                                        or ended + shortest - start > persist_s)
             who = outcome.servo_id if outcome.servo_id is not None else servo_id
             joint = self._joint_of.get(who) if who is not None else None
             if outcome.result == COMM_SUCCESS and not outcome.error & ~ALERT_BIT:
