@@ -30,7 +30,7 @@ The API the runtime's dynamixel backend uses (all angles rad, speeds rad/s, arra
   servos in one read; a servo whose status carries the Alert bit gets its Hardware Error
   Status read too. It waits for the replies ``reply_timeout_ms`` (the SDK's formula with
   the latency ``connect`` measured, ``latency_ms``); with ``persist_s`` a failing read is
-  retried for that long instead of ``retries`` times.
+  retried beyond ``retries`` while one more try still ends within ``persist_s``.
 - ``isolate(servo_id)``: torque off on that servo alone (a sync write, no reply to wait
   for) and leave it out of the per-tick reads (NaN) and writes (``isolated``).
 - ``write_goal_positions(q) -> np.ndarray``: rounds to ticks, clamps to each servo's
