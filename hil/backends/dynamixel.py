@@ -18,10 +18,10 @@ Lifecycle on the bus (``hil.dynamixel.bus.DynamixelBus``):
   is in proportion to the fault: a servo that stays silent or garbled, or reports a
   hardware alert, is torqued off at once and left out (``DynamixelBus.isolate``): it
   reads NaN with ``faults`` set, so the shutdown's rest ramp holds it while the healthy
-  servos ramp to rest, and the run stops
-  with ``ServoFaultError`` (or ``HardwareAlertError``, decoded, with the recovery) naming
-  servo and cause. A failure no one servo explains (the port lost, a transfer to all)
-  raises ``BusFaultError``: a ``LinkFault``, so torque goes off everywhere without a ramp.
+  servos ramp to rest, and the run stops with ``ServoFaultError`` (or
+  ``HardwareAlertError``, decoded, with the recovery) naming servo and cause. A failure
+  no one servo explains (the port lost, a transfer to all) raises ``BusFaultError``: a
+  ``LinkFault``, so torque goes off everywhere without a ramp.
 - ``disable``: one broadcast Torque Enable = 0 (every servo obeys, even one whose replies
   are lost), then torque and watchdog off servo by servo, confirming each; servos that do
   not confirm are named.
