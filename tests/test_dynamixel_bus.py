@@ -171,8 +171,8 @@ def test_the_state_read_waits_as_long_as_the_measured_latency_needs(latency_s: f
     chain = EmulatedChain.from_config(config, wire=Wire(config.bus.baud_rate, latency_s))
     bus = DynamixelBus(config, EmulatedPortHandler(chain))
     bus.connect(scan_for_unexpected=False)
-    # The pings at connect measured the latency timer (and no more than a few ms of host).
-    assert latency_s * 1000 <= bus.latency_ms < latency_s * 1000 + 5
+    # The pings at connect measured the latency timer (and a loaded host's delays).
+    assert latency_s * 1000 <= bus.latency_ms < latency_s * 1000 + 20
     timeout = bus.reply_timeout_ms(SYNC_READ_BYTES + N, (STATUS_BYTES + STATE_LENGTH) * N)
     assert timeout == pytest.approx((26 + 228) * 0.01 + 2 * bus.latency_ms + 2)
     for _ in range(25):  # healthy replies are never given up on (no false faults)

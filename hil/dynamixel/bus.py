@@ -10,13 +10,12 @@ the SDK's packet timeout is the bytes on the wire plus ``2 * LATENCY_TIMER + 2``
 ``LATENCY_TIMER`` fixed at 16 ms (``dynamixel_sdk.port_handler.setPacketTimeout``), 34 ms
 of waiting for every reply that does not come, whatever the adapter. The bus uses the
 same formula with the latency it has: the kernel's latency timer of the port where it
-shows one, or what the pings at connect took beyond their bytes, whichever is larger.
+shows one, or the longest the pings at connect took beyond their bytes, whichever is larger.
 """
 
 from __future__ import annotations
 
 import functools
-import statistics
 import termios
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -268,8 +267,10 @@ class DynamixelBus:
             for s in self.config.servos
         ):
             self.fast_sync_read = False
-        # The median: one ping delayed by the host (a loaded CPU) does not set the timeout.
-        measured = statistics.median(self._ping_latencies_ms)
+        # The longest: the timeout must cover the far end's jitter, not only its typical
+        # latency (the emulator, a process of its own on a loaded host, answers a pty round
+        # trip in 3.7 ms p50, 12 ms p99: the median let three reads in a row time out).
+        measured = max(self._ping_latencies_ms)
         self.latency_ms = max(measured, latency_timer_ms(self.port.getPortName()) or 0)
         self._sync_write_register(Reg.BUS_WATCHDOG, [0] * len(self._ids))
         return infos
