@@ -15,6 +15,8 @@ uses only the ends and neutral, but PPO's effort terms can prefer less.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from sim.actions import ACTION_NAMES
@@ -26,6 +28,13 @@ LEVELS: tuple[tuple[float, ...], ...] = tuple(
 from their lower limit (-1) through neutral (0) to their upper limit (1)."""
 COUNTS = tuple(len(values) for values in LEVELS)
 """Number of levels of each action (the ``MultiDiscrete`` space's ``nvec``)."""
+
+
+def is_level_policy(model: Any) -> bool:
+    """Return whether SB3 ``model`` picks levels (a ``MultiDiscrete`` action space)."""
+    from gymnasium.spaces import MultiDiscrete
+
+    return isinstance(model.action_space, MultiDiscrete)
 
 
 def level_values(indices: np.ndarray) -> np.ndarray:

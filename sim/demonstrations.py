@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
-from sim.action_levels import COUNTS, nearest_levels
+from sim.action_levels import COUNTS, is_level_policy, nearest_levels
 from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig
 from sim.dodge import DODGED, DodgeTask
@@ -188,7 +188,7 @@ def planner_demonstrations(twin: Twin, config: DodgeConfig, count: int,
             obs = task.reset(np.arange(len(chunk)), list(chunk))
             running = np.ones(len(chunk), dtype=bool)
             while running.any():
-                seen = task.true_observation() if variation is not None else obs
+                seen = task.true_observation() if task.seen.active else obs
                 action = planner(seen)
                 kept = running & ((obs[:, VISIBLE] > 0.5) | (seen[:, VISIBLE] < 0.5))
                 observations.append(obs[kept])
@@ -216,11 +216,10 @@ class Cloning:
 
     def __init__(self, model: Any, demos: Demonstrations) -> None:
         import torch
-        from gymnasium.spaces import MultiDiscrete
 
         self.normalize = model.get_vec_normalize_env()
         self.observations = demos.observations
-        self.levels = isinstance(model.action_space, MultiDiscrete)
+        self.levels = is_level_policy(model)
         self.actions = (torch.as_tensor(nearest_levels(demos.actions)) if self.levels
                         else torch.as_tensor(demos.actions, dtype=torch.float32))
         policy = model.policy
@@ -266,8 +265,9 @@ class Cloning:
 
 
 def clone(model: Any, demos: Demonstrations, epochs: int) -> tuple[float, Cloning | None]:
-    """Fit the actor's mean of SB3 PPO ``model`` to ``demos`` for ``epochs`` passes; return
-    the last pass's MSE and the ``Cloning`` (None: no pairs), which can go on fitting.
+    """Fit the actor of SB3 PPO ``model`` to ``demos`` for ``epochs`` passes; return the
+    last pass's loss (``Cloning.fit``) and the ``Cloning`` (None: no pairs), which can go
+    on fitting.
 
     The model's ``VecNormalize`` statistics are set to the demonstrations' first, so that
     the actor learns on the observations as PPO will normalise them.

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.action_levels import COUNTS, LEVELS, level_values
+from sim.action_levels import COUNTS, LEVELS, is_level_policy, level_values
 from sim.actions import ACTION_NAMES, ActionMap
 from sim.description import Description
 from sim.observation import N_OBS, OBSERVATION_NAMES
@@ -91,7 +91,6 @@ def _policy_module(model: Any, obs_mean: np.ndarray, obs_var: np.ndarray, clip_o
                    epsilon: float, actions: ActionMap) -> Any:
     """Return a torch module: raw observation -> (action, joint targets)."""
     import torch
-    from gymnasium.spaces import MultiDiscrete
 
     class ExportedPolicy(torch.nn.Module):
         mean: torch.Tensor
@@ -119,7 +118,7 @@ def _policy_module(model: Any, obs_mean: np.ndarray, obs_var: np.ndarray, clip_o
             place[np.arange(len(actions.upper_index)), actions.upper_index] = 1.0
             self.register_buffer("place", torch.as_tensor(place, dtype=f32))
             self.clip_obs = clip_obs
-            self.levels = isinstance(model.action_space, MultiDiscrete)
+            self.levels = is_level_policy(model)
             self.level_values = [torch.tensor(values, dtype=f32) for values in LEVELS]
 
         def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -187,8 +186,6 @@ def parity(run: Path, onnx_file: Path, desc: Description, n: int = 4096, seed: i
     The observations are drawn around the training distribution (the VecNormalize mean,
     three standard deviations wide), so the comparison covers what the policy sees.
     """
-    from gymnasium.spaces import MultiDiscrete
-
     from sim.policy import OnnxPolicy
 
     model, norm = load_run(run)
@@ -198,7 +195,7 @@ def parity(run: Path, onnx_file: Path, desc: Description, n: int = 4096, seed: i
     normalized = norm.normalize_obs(obs)
     expected, _ = model.predict(normalized, deterministic=True)
     actual = OnnxPolicy(onnx_file, desc)(obs)
-    if isinstance(model.action_space, MultiDiscrete):
+    if is_level_policy(model):
         # A choice between two levels whose logits tie within float error may go either
         # way in another runtime: such observations are left out.
         clear = _clear_choices(model, normalized)

@@ -194,9 +194,10 @@ def guidance(cloning: Cloning, config: TrainConfig) -> Any:
     after ``guide_fraction`` of its steps.
 
     PPO alone drifts from what the demonstrations taught while its critic is still
-    learning (a cloned planner lost half its dodges in the first million steps); kept
-    close to the teacher at first, the policy improves on it instead (the demonstration
-    term of DAPG, Rajeswaran et al. 2018, as alternating steps). Before the rollout, not
+    learning (guided only for the first half, a cloned level policy went from 34.0% of
+    the development throws at 0.5M steps to 24.0% at 3M: docs/training.md); the
+    guidance keeps it close to the teacher (the demonstration term of DAPG, Rajeswaran
+    et al. 2018, as alternating steps). Before the rollout, not
     after: the rollout's log-probabilities are then those of the policy PPO updates.
     """
     from stable_baselines3.common.callbacks import BaseCallback
@@ -464,9 +465,10 @@ def sharpen(model: Any, temperature: float) -> None:
     level's rank (the same deterministic policy) and makes PPO explore around it.
     """
     import torch
-    from gymnasium.spaces import MultiDiscrete
 
-    if temperature == 1.0 or not isinstance(model.action_space, MultiDiscrete):
+    from sim.action_levels import is_level_policy
+
+    if temperature == 1.0 or not is_level_policy(model):
         return
     with torch.no_grad():
         for p in model.policy.action_net.parameters():
@@ -476,12 +478,10 @@ def sharpen(model: Any, temperature: float) -> None:
 def student_of(model: Any) -> Any:
     """Return SB3 ``model``'s deterministic actor on raw observations (n, N_OBS) -> actions
     (n, 7) in [-1, 1] (level indices mapped to their values)."""
-    from gymnasium.spaces import MultiDiscrete
-
-    from sim.action_levels import level_values
+    from sim.action_levels import is_level_policy, level_values
 
     normalize = model.get_vec_normalize_env()
-    levels = isinstance(model.action_space, MultiDiscrete)
+    levels = is_level_policy(model)
 
     def act(obs: np.ndarray) -> np.ndarray:
         action = model.predict(normalize.normalize_obs(obs), deterministic=True)[0]
