@@ -32,11 +32,14 @@ straight-down crouch even when one joint limits the speed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from sim.description import Description
+from sim.geometry import rows
 
 UPPER_JOINTS = ("waist_yaw", "waist_pitch", "waist_roll", "neck_yaw", "neck_pitch", "neck_roll")
 ACTION_NAMES = ("crouch", *UPPER_JOINTS)
@@ -104,26 +107,49 @@ class ActionMap:
         then bounded by ``a dt`` (one common factor for the crouch joints). A step that
         would pass the target ends on it, at rest; none leaves the joint limits.
         """
-        delta = target - setpoint
-        accel = self.max_acceleration
-        with np.errstate(invalid="ignore"):  # inf * 0 where a joint is on its target
-            braking = np.where(delta == 0.0, 0.0, np.sqrt(2.0 * accel * np.abs(delta)))
-        speed = np.minimum(self.max_speed, braking)
-        crouch = self.crouch_index
-        with np.errstate(divide="ignore", invalid="ignore"):
-            # Time each crouch joint needs at its wanted speed; all take the longest.
-            time_to_go = np.where(delta[..., crouch] == 0.0, 0.0,
-                                  np.abs(delta[..., crouch]) / speed[..., crouch])
-            slowest = time_to_go.max(axis=-1, keepdims=True)
-            crouch_speed = np.where(slowest > 0, np.abs(delta[..., crouch]) / slowest, 0.0)
-            speed[..., crouch] = crouch_speed
-            wanted = np.sign(delta) * speed
-            change = wanted - velocity
-            bound = accel * dt
-            scale = np.where(np.abs(change) > bound, bound / np.abs(change), 1.0)
-        scale[..., crouch] = scale[..., crouch].min(axis=-1, keepdims=True)
-        new_velocity = velocity + change * scale
-        travel = new_velocity * dt
-        arrived = (delta - travel) * delta <= 0.0
-        moved = np.clip(np.where(arrived, target, setpoint + travel), self.lower, self.upper)
-        return moved, np.where(arrived, 0.0, new_velocity)
+        lead = np.broadcast_shapes(setpoint.shape, velocity.shape, target.shape)[:-1]
+        n = self.n_joints
+        moved, new_velocity = np.empty((math.prod(lead), n)), np.empty((math.prod(lead), n))
+        crouch = np.zeros(n, dtype=np.bool_)
+        crouch[self.crouch_index] = True
+        _step_setpoints(rows(setpoint, lead, 1), rows(velocity, lead, 1),
+                        rows(target, lead, 1), dt, self.max_speed, self.max_acceleration,
+                        crouch, self.lower, self.upper, moved, new_velocity)
+        return moved.reshape(*lead, n), new_velocity.reshape(*lead, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_setpoints(setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarray,
+                    dt: float, max_speed: np.ndarray, accel: np.ndarray, crouch: np.ndarray,
+                    lower: np.ndarray, upper: np.ndarray, moved: np.ndarray,
+                    new_velocity: np.ndarray) -> None:
+    """Fill ``moved`` and ``new_velocity`` (b, n) for ``ActionMap.step_setpoints`` (its
+    arguments one row per simulation; ``crouch`` (n,) bool marks the crouch joints)."""
+    n = setpoint.shape[1]
+    speed, scale = np.empty(n), np.empty(n)
+    for b in range(setpoint.shape[0]):
+        slowest = 0.0  # the time the slowest crouch joint needs at its wanted speed
+        for j in range(n):
+            delta = target[b, j] - setpoint[b, j]
+            braking = 0.0 if delta == 0.0 else np.sqrt(2.0 * accel[j] * abs(delta))
+            speed[j] = min(max_speed[j], braking)
+            if crouch[j] and delta != 0.0:
+                slowest = max(slowest, abs(delta) / speed[j])
+        crouch_scale = 1.0
+        for j in range(n):
+            delta = target[b, j] - setpoint[b, j]
+            if crouch[j]:
+                speed[j] = abs(delta) / slowest if slowest > 0 else 0.0
+            change = np.sign(delta) * speed[j] - velocity[b, j]
+            bound = accel[j] * dt
+            scale[j] = bound / abs(change) if abs(change) > bound else 1.0
+            if crouch[j]:
+                crouch_scale = min(crouch_scale, scale[j])
+        for j in range(n):
+            delta = target[b, j] - setpoint[b, j]
+            change = np.sign(delta) * speed[j] - velocity[b, j]
+            v = velocity[b, j] + change * (crouch_scale if crouch[j] else scale[j])
+            arrived = (delta - v * dt) * delta <= 0.0
+            moved[b, j] = min(max(target[b, j] if arrived else setpoint[b, j] + v * dt,
+                                  lower[j]), upper[j])
+            new_velocity[b, j] = 0.0 if arrived else v

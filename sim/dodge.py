@@ -24,9 +24,10 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from sim.batch_observation import BatchLayout, observe_batch
 from sim.config import DodgeConfig
-from sim.geometry import GRAVITY, ballistic_points, part_distances, path_samples
-from sim.observation import SphereState, observe, sphere_clearance
+from sim.geometry import GRAVITY, path_samples, swept_contact
+from sim.observation import SphereState
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
 from sim.rewards import (
     REWARD_TERMS,
@@ -90,6 +91,19 @@ class DodgeTask:
         self.geom_xpos, self.geom_xmat = b.bind("geom_xpos"), b.bind("geom_xmat")
         self.xmat, self.subtree_com = b.bind("xmat"), b.bind("subtree_com")
         self.ncon = b.bind("ncon")
+        self.arrays = (self.qpos, self.qvel, self.geom_xpos, self.geom_xmat, self.xmat,
+                       self.subtree_com)
+        """What ``observe_batch`` reads of the batch."""
+        self.all_ids = np.arange(n)
+        self.state = b.state
+        """The simulations' physics states (n, nstate), live: ``mujoco.batch`` integrates it."""
+        b.reset(stage=mujoco.mjtStage.mjSTAGE_NONE)
+        self.qpos[:, twin.joint_qpos] = twin.still_q
+        self._park(ALL)
+        self.start_state = self.state[0].copy()
+        """An episode's first state (nstate,): the reset model's, at the still pose, the
+        sphere parked; copied in at each reset (a reset of the data costs several times
+        more)."""
         self.geom_size = b.expand("geom_size")
         self.geom_rbound = b.expand("geom_rbound")
         self.geom_aabb = b.expand("geom_aabb")
@@ -102,6 +116,7 @@ class DodgeTask:
         self.max_steps = round(ep.time_limit_s / self.dt)
         self.settle_steps = round(ep.settle_s / self.dt)
         self.neutral_com_z = float(twin.pose(np.zeros(twin.n_joints)).com[2])
+        self.layout = BatchLayout.of(twin, self.neutral_com_z)
         self.reach_xy = float(np.linalg.norm(
             np.abs(shapes.neutral_centers[:, :2] - twin.polygon.center)
             + shapes.sizes.max(axis=1)[:, None], axis=1).max()) + REACH_MARGIN_M
@@ -133,6 +148,10 @@ class DodgeTask:
         self.setpoint_vel = np.zeros((n, twin.n_joints))
         """The servo setpoints' velocities (n, n_joints) rad/s (the profile's state)."""
         self.episode_terms = {name: np.zeros(n) for name in REWARD_TERMS}
+        self.end_pose = BodyPose(*(np.repeat(x[None], n, axis=0) for x in (
+            still.part_centers, still.part_rotations, still.body_rotations, still.com)))
+        """The body's pose at the end of each simulation's last step or reset: the next
+        step's start (nothing but the physics moves the body)."""
 
     # -- episode control -------------------------------------------------------------------
 
@@ -161,7 +180,7 @@ class DodgeTask:
         ``throws`` gives each a throw (None: sample one from its generator).
         """
         ids = np.asarray(ids, dtype=int)
-        self.batch.reset(ids)
+        self.state[ids] = self.start_state
         ep = self.config.episode
         chosen = []
         for k, i in enumerate(ids):
@@ -190,10 +209,11 @@ class DodgeTask:
         self.setpoint_vel[ids] = 0.0
         for total in self.episode_terms.values():
             total[ids] = 0.0
-        self.qpos[np.ix_(ids, self.twin.joint_qpos)] = self.twin.still_q
-        self._park(ids)
-        self.batch.forward(ids)
-        return self._observe(ids)[0]
+        self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
+        obs, pose, _ = self._observe(ids)
+        self.end_pose.part_centers[ids] = pose.part_centers
+        self.end_pose.part_rotations[ids] = pose.part_rotations
+        return obs
 
     def _perturb(self, i: int) -> None:
         """Draw simulation i's perturbation for its new episode and apply it."""
@@ -207,7 +227,7 @@ class DodgeTask:
             self.jitter[i] = 1 + rng.uniform(-1, 1, self.max_steps + 1) * (
                 p.jitter_ms / 1000 / self.dt)
 
-    def _park(self, ids: np.ndarray) -> None:
+    def _park(self, ids: np.ndarray | slice) -> None:
         """Hold the sphere out of reach, still, in simulations ``ids``."""
         qa, da = self.twin.ball_qpos, self.twin.ball_dof
         self.qpos[ids, qa:qa + 3] = self.twin.parking
@@ -217,10 +237,6 @@ class DodgeTask:
     def _flying(self) -> np.ndarray:
         """Return (n,) bool: the sphere is in the air (launched, not yet past)."""
         return self.launched & (self.settle_left < 0)
-
-    def _pose(self, ids: np.ndarray | slice = ALL) -> BodyPose:
-        return self.twin.pose_of(self.geom_xpos[ids], self.geom_xmat[ids], self.xmat[ids],
-                                 self.subtree_com[ids])
 
     def _sphere(self, ids: np.ndarray | slice = ALL) -> SphereState:
         """Return the sphere's true state in simulations ``ids``."""
@@ -241,22 +257,13 @@ class DodgeTask:
 
     def _observe(self, ids: np.ndarray | slice = ALL, as_seen: bool = True
                  ) -> tuple[np.ndarray, BodyPose, np.ndarray]:
-        """Return observations, poses and per-part sphere gaps of simulations ``ids`` (the
-        gaps to the true sphere; the observation holds the sphere as the policy sees it,
-        or with ``as_seen`` False as it is)."""
-        pose = self._pose(ids)
-        sphere = self._sphere(ids)
-        gaps = sphere_clearance(pose, sphere.position, sphere.radius, self.twin.shapes)
-        seen, seen_gaps = sphere, gaps
-        if self.seen.active and as_seen:
-            position, velocity, visible = self.seen.view(ids)
-            seen = SphereState(position, velocity, sphere.radius, visible)
-            seen_gaps = sphere_clearance(pose, position, sphere.radius, self.twin.shapes)
-        q = self.qpos[ids][:, self.twin.joint_qpos]
-        qd = self.qvel[ids][:, self.twin.joint_dof]
-        obs = observe(q, qd, pose, seen, seen_gaps, self.twin.actions, self.twin.polygon,
-                      self.neutral_com_z)
-        return obs, pose, gaps
+        """Return observations, poses and the nearest gaps (k,) m to the true sphere of
+        simulations ``ids``; the observation holds the sphere as the policy sees it, or
+        with ``as_seen`` False as it is."""
+        seen = ((self.seen.seen_pos, self.seen.seen_vel, self.seen.seen_vis)
+                if self.seen.active and as_seen else None)
+        return observe_batch(self.layout, self.all_ids[ids], self.arrays, self.radius,
+                             self._flying(), seen)
 
     # -- stepping --------------------------------------------------------------------------
 
@@ -288,9 +295,7 @@ class DodgeTask:
         flying = self._flying()
         if (~flying).any():
             self._park(np.nonzero(~flying)[0])
-        before = self._pose()
-        before_centers = before.part_centers.copy()
-        before_rot = before.part_rotations.copy()
+        before = self.end_pose
         start_pos = self.qpos[:, qa:qa + 3].copy()
         start_vel = self._sphere_velocity()
 
@@ -311,21 +316,14 @@ class DodgeTask:
             # Path samples at the fastest of these spheres (its speed can grow by g dt).
             top_speed = float(np.linalg.norm(start_vel[near], axis=1).max()) + 9.81 * self.dt
             n_path = path_samples(top_speed, self.dt, PATH_SPACING_M)
-            path = ballistic_points(start_pos[near], start_vel[near], self.dt, n_path)
-            frac = (np.arange(1, n_path + 1) / n_path)[None, :, None] * (
-                self.ncon[near].reshape(-1, 1, 1) == 0)
-            d0, d1 = part_distances(  # at the step's start and end poses, in one call
-                path, np.stack([before_centers[near], pose.part_centers[near]]),
-                np.stack([before_rot[near], pose.part_rotations[near]]), twin.shapes)
-            path_gaps = (1 - frac) * d0 + frac * d1 - self.radius[near, None, None]
-            touching = (path_gaps < 0).any(axis=2)
-            hit[near] = touching.any(axis=1)
-            first = np.argmax(touching, axis=1)
-            hit_part[near] = np.where(
-                hit[near], np.argmin(path_gaps[np.arange(len(near)), first], axis=1), -1)
-            self.min_clearance[near] = np.minimum(self.min_clearance[near],
-                                                  path_gaps.min(axis=(1, 2)))
-        self.last_gap = np.where(flying, gaps.min(axis=1), np.inf)
+            hit[near], hit_part[near], path_gap = swept_contact(
+                start_pos[near], start_vel[near], self.dt, n_path,
+                (before.part_centers[near], before.part_rotations[near]),
+                (pose.part_centers[near], pose.part_rotations[near]),
+                self.ncon[near] == 0, self.radius[near], twin.shapes)
+            self.min_clearance[near] = np.minimum(self.min_clearance[near], path_gap)
+        self.end_pose = pose
+        self.last_gap = np.where(flying, gaps, np.inf)
         self.min_clearance = np.where(flying, np.minimum(self.min_clearance, self.last_gap),
                                       self.min_clearance)
 
@@ -339,7 +337,7 @@ class DodgeTask:
             np.linalg.norm(rel, axis=1) > self.reach_xy + sphere.radius)
         passed = flying & ~hit & (
             (sphere.position[:, 2] < -sphere.radius)
-            | (receding & (gaps.min(axis=1) > self.config.episode.pass_clearance_m)))
+            | (receding & (gaps > self.config.episode.pass_clearance_m)))
         fell = (com_margin < 0) & ~hit
 
         terms = step_rewards(pose, self.bodies, twin.polygon, self.config.rewards)

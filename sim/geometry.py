@@ -1,7 +1,9 @@
 """Distances between the sphere and the body's parts, and the feet's support polygon.
 
-Pure numpy, batched over any leading dimensions, so the batched env, the single env, the
-throw sampler and the runtime all measure hits and clearance with the same code.
+Batched over any leading dimensions, so the batched env, the single env, the throw sampler,
+the planner and the runtime all measure hits and clearance with the same code. The
+distances are compiled loops (numba): one pass over points and parts with no temporaries,
+where numpy's version spent a quarter of a training step in small array operations.
 
 Hit detection samples the sphere's ballistic path between two control steps at points no
 further apart than ``spacing`` (smaller than the thinnest part plus the sphere's diameter),
@@ -10,9 +12,10 @@ so a fast sphere cannot pass through a part between two samples.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from functools import cached_property
 
+import numba
 import numpy as np
 
 from sim.description import Description
@@ -57,22 +60,6 @@ class PartShapes:
             vulnerability=np.array([b.vulnerability for b in desc.bodies]),
         )
 
-    @cached_property
-    def by_type(self) -> np.ndarray:
-        """Return (n,) the part indices grouped by shape: boxes, spheres, then capsules."""
-        return np.argsort(self.types, kind="stable")
-
-    @cached_property
-    def by_type_inverse(self) -> np.ndarray:
-        """Return (n,) the permutation that undoes ``by_type``."""
-        return np.argsort(self.by_type)
-
-    @cached_property
-    def type_blocks(self) -> tuple[slice, slice, slice]:
-        """Return the slices of the boxes, spheres and capsules in ``by_type`` order."""
-        n_box, n_sphere = int((self.types == BOX).sum()), int((self.types == SPHERE).sum())
-        return slice(0, n_box), slice(n_box, n_box + n_sphere), slice(n_box + n_sphere, None)
-
     def reach_from(self, points: np.ndarray) -> np.ndarray:
         """Return (...,) m: an upper bound of the distance from points (..., 3) to any part.
 
@@ -98,37 +85,123 @@ def part_distances(points: np.ndarray, centers: np.ndarray, rotations: np.ndarra
 
     ``points`` (..., k, 3) m; ``centers`` (..., n, 3) m and ``rotations`` (..., n, 3, 3)
     the parts' world poses (``geom_xpos``, ``geom_xmat``; None: axis-aligned, as at the
-    neutral pose). Negative inside a part.
+    neutral pose). The leading dimensions broadcast. Negative inside a part.
     """
-    # The parts are taken grouped by shape (``by_type``), so each shape's formula runs on
-    # a contiguous block. Points go into each part's frame, local = R^T (p - c), as rows
-    # (p - c)^T R shaped (..., n, k, 3): one matmul of all k points per part (p^T R - c^T R)
-    # where there are many, an einsum for a single point (numpy's stacked 1x3 matmuls are
-    # slower there).
-    order = shapes.by_type
-    centers = centers[..., order, :]
     if rotations is None:
-        local = points[..., None, :, :] - centers[..., :, None, :]
-    elif points.shape[-2] == 1:
-        local = np.einsum("...ni,...nij->...nj", points - centers,
-                          rotations[..., order, :, :])[..., :, None, :]
-    else:
-        rot = rotations[..., order, :, :]
-        local = (np.matmul(points[..., None, :, :], rot)
-                 - np.einsum("...ni,...nij->...nj", centers, rot)[..., :, None, :])
-    size = shapes.sizes[order][:, None, :]  # (n, 1, 3): broadcast over the points
-    box, sphere, capsule = shapes.type_blocks
-    out = np.empty(local.shape[:-1])
-    q = np.abs(local[..., box, :, :]) - size[box]
-    out[..., box, :] = (np.sqrt((np.maximum(q, 0.0) ** 2).sum(axis=-1))
-                        + np.minimum(q.max(axis=-1), 0.0))
-    out[..., sphere, :] = (np.sqrt((local[..., sphere, :, :] ** 2).sum(axis=-1))
-                           - size[sphere, :, 0])
-    c = local[..., capsule, :, :]
-    z = np.clip(c[..., 2], -size[capsule, :, 1], size[capsule, :, 1])
-    out[..., capsule, :] = (np.sqrt(c[..., 0] ** 2 + c[..., 1] ** 2 + (c[..., 2] - z) ** 2)
-                            - size[capsule, :, 0])
-    return np.swapaxes(out[..., shapes.by_type_inverse, :], -1, -2)
+        rotations = np.broadcast_to(np.eye(3), (*centers.shape[:-1], 3, 3))
+    lead = np.broadcast_shapes(points.shape[:-2], centers.shape[:-2], rotations.shape[:-3])
+    out = np.empty((math.prod(lead), points.shape[-2], centers.shape[-2]))
+    _signed_distances(rows(points, lead, 2), rows(centers, lead, 2), rows(rotations, lead, 3),
+                      shapes.types, shapes.sizes, out)
+    return out.reshape(*lead, *out.shape[1:])
+
+
+def rows(array: np.ndarray, lead: tuple[int, ...], trailing: int,
+         dtype: type = np.float64) -> np.ndarray:
+    """Return ``array`` (..., *trailing dims) as (b, *trailing dims) contiguous ``dtype``
+    for a compiled kernel, its leading dimensions broadcast to ``lead`` (b their product)."""
+    array = np.asarray(array)
+    tail = array.shape[array.ndim - trailing:]
+    if array.shape[:array.ndim - trailing] != lead:
+        array = np.broadcast_to(array, (*lead, *tail))
+    return np.ascontiguousarray(array, dtype=dtype).reshape(math.prod(lead), *tail)
+
+
+@numba.njit(cache=True, nogil=True)
+def _part_distance(kind: int, size: np.ndarray, x: float, y: float, z: float) -> float:
+    """Return the signed distance m from a point (x, y, z) in a part's frame to its surface
+    (``kind`` BOX, SPHERE or CAPSULE; ``size`` (3,) m as in ``PartShapes.sizes``)."""
+    if kind == BOX:
+        qx, qy, qz = abs(x) - size[0], abs(y) - size[1], abs(z) - size[2]
+        outside = np.sqrt(max(qx, 0.0) ** 2 + max(qy, 0.0) ** 2 + max(qz, 0.0) ** 2)
+        return outside + min(max(qx, qy, qz), 0.0)
+    if kind == SPHERE:
+        return np.sqrt(x * x + y * y + z * z) - size[0]
+    along = min(max(z, -size[1]), size[1])  # capsule: to the segment along its z axis
+    return np.sqrt(x * x + y * y + (z - along) ** 2) - size[0]
+
+
+@numba.njit(cache=True, nogil=True)
+def point_distances(x: float, y: float, z: float, centers: np.ndarray, rotations: np.ndarray,
+                     types: np.ndarray, sizes: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (n,) with the distances m of the point (x, y, z) to parts posed at
+    ``centers`` (n, 3), ``rotations`` (n, 3, 3); the point goes into each part's frame as
+    local = R^T (p - c)."""
+    for n in range(out.shape[0]):
+        r, c = rotations[n], centers[n]
+        dx, dy, dz = x - c[0], y - c[1], z - c[2]
+        out[n] = _part_distance(types[n], sizes[n],
+                                dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0],
+                                dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1],
+                                dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])
+
+
+@numba.njit(cache=True, nogil=True)
+def _signed_distances(points: np.ndarray, centers: np.ndarray, rotations: np.ndarray,
+                      types: np.ndarray, sizes: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (b, k, n) with the distances of points (b, k, 3) to parts posed at
+    centers (b, n, 3), rotations (b, n, 3, 3): one pass, no temporaries."""
+    for b in range(out.shape[0]):
+        for k in range(out.shape[1]):
+            point_distances(points[b, k, 0], points[b, k, 1], points[b, k, 2], centers[b],
+                             rotations[b], types, sizes, out[b, k])
+
+
+def swept_contact(position: np.ndarray, velocity: np.ndarray, duration: float, n_points: int,
+                  start: tuple[np.ndarray, np.ndarray], end: tuple[np.ndarray, np.ndarray],
+                  moving: np.ndarray, radius: np.ndarray, shapes: PartShapes
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return where spheres first touch a moving body along their paths through one step.
+
+    Each sphere flies freely from ``position`` at ``velocity`` (m, 3) m, m/s for
+    ``duration`` s, sampled at ``n_points`` points (``ballistic_points``); the body's parts
+    are posed at ``start`` and ``end`` (centers (m, n, 3) m, rotations (m, n, 3, 3)) and a
+    point at time fraction f is measured against the distances blended (1 - f) at the start
+    and f at the end where ``moving`` (m,) bool, the start's alone elsewhere. ``radius``
+    (m,) m. Returns ``hit`` (m,) bool, ``part`` (m,) the part touched at the first touching
+    point (the deepest there; -1 none) and ``min_gap`` (m,) m, the smallest gap on the path.
+    """
+    m = len(position)
+    hit, part, min_gap = np.zeros(m, dtype=bool), np.full(m, -1), np.empty(m)
+    lead = (m,)
+    _swept_contact(rows(position, lead, 1), rows(velocity, lead, 1), duration, n_points,
+                   rows(start[0], lead, 2), rows(start[1], lead, 3), rows(end[0], lead, 2),
+                   rows(end[1], lead, 3), rows(moving, lead, 0, np.bool_),
+                   rows(radius, lead, 0), shapes.types, shapes.sizes, GRAVITY, hit, part,
+                   min_gap)
+    return hit, part, min_gap
+
+
+@numba.njit(cache=True, nogil=True)
+def _swept_contact(position: np.ndarray, velocity: np.ndarray, duration: float,
+                   n_points: int, centers0: np.ndarray, rotations0: np.ndarray,
+                   centers1: np.ndarray, rotations1: np.ndarray, moving: np.ndarray,
+                   radius: np.ndarray, types: np.ndarray, sizes: np.ndarray,
+                   gravity: np.ndarray, hit: np.ndarray, part: np.ndarray,
+                   min_gap: np.ndarray) -> None:
+    """Fill ``hit``, ``part`` and ``min_gap`` (m,) for ``swept_contact``."""
+    n_parts = centers0.shape[1]
+    gaps0, gaps1 = np.empty(n_parts), np.empty(n_parts)
+    for i in range(position.shape[0]):
+        lowest = np.inf
+        for j in range(n_points):
+            t = duration * (j + 1) / n_points
+            fall = 0.5 * t * t
+            x = position[i, 0] + velocity[i, 0] * t + gravity[0] * fall
+            y = position[i, 1] + velocity[i, 1] * t + gravity[1] * fall
+            z = position[i, 2] + velocity[i, 2] * t + gravity[2] * fall
+            f = (j + 1) / n_points if moving[i] else 0.0
+            point_distances(x, y, z, centers0[i], rotations0[i], types, sizes, gaps0)
+            point_distances(x, y, z, centers1[i], rotations1[i], types, sizes, gaps1)
+            deepest, deepest_part = np.inf, -1
+            for n in range(n_parts):
+                gap = (1 - f) * gaps0[n] + f * gaps1[n] - radius[i]
+                if gap < deepest:
+                    deepest, deepest_part = gap, n
+            lowest = min(lowest, deepest)
+            if deepest < 0 and not hit[i]:
+                hit[i], part[i] = True, deepest_part
+        min_gap[i] = lowest
 
 
 def ballistic_points(position: np.ndarray, velocity: np.ndarray, duration: float,

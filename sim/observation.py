@@ -36,12 +36,14 @@ position and velocity, but giving them directly makes learning several times fas
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from sim.actions import UPPER_JOINTS, ActionMap
-from sim.geometry import GRAVITY, PartShapes, SupportPolygon, part_distances
+from sim.geometry import GRAVITY, PartShapes, SupportPolygon, part_distances, rows
 from sim.twin import BodyPose
 
 OBSERVATION_NAMES = (
@@ -86,30 +88,78 @@ def observe(q: np.ndarray, qd: np.ndarray, pose: BodyPose, sphere: SphereState,
     """Return observations (..., N_OBS) float32 for joint positions q, velocities qd (..., n).
 
     ``gaps`` (..., n_parts) m from ``sphere_clearance``; ``neutral_com_z`` m the CoM height
-    at the neutral pose.
+    at the neutral pose. One compiled pass per simulation (``_observe``).
     """
     lead = q.shape[:-1]
-    out = np.zeros((*lead, N_OBS))
-    pose_dir = actions.crouch_pose / (actions.crouch_pose @ actions.crouch_pose)
-    out[..., 0] = actions.crouch_amount(q)
-    out[..., 1:7] = q[..., actions.upper_index]
-    com_xy = pose.com[..., :2]
-    out[..., 7:9] = com_xy - polygon.center
-    out[..., 9] = pose.com[..., 2] - neutral_com_z
-    out[..., 10] = polygon.signed_margin(com_xy)
-    out[..., 11] = qd @ pose_dir
-    out[..., 12:18] = qd[..., actions.upper_index]
-    visible = np.asarray(sphere.visible, dtype=bool)
-    rel = sphere.position - pose.com
-    speed = np.linalg.norm(sphere.velocity, axis=-1)
-    v_xy = sphere.velocity[..., :2]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_pass = -np.einsum("...i,...i->...", rel[..., :2], v_xy) / np.einsum(
-            "...i,...i->...", v_xy, v_xy)
-    t_pass = np.clip(np.nan_to_num(t_pass, nan=0.0, posinf=0.0, neginf=0.0), 0.0, PASS_HORIZON_S)
-    pass_point = rel + sphere.velocity * t_pass[..., None] + 0.5 * GRAVITY * (t_pass**2)[..., None]
-    sphere_part = np.concatenate(
-        [np.ones((*lead, 1)), rel, sphere.velocity, gaps.min(axis=-1)[..., None],
-         speed[..., None], pass_point, t_pass[..., None]], axis=-1)
-    out[..., 18:N_OBS] = np.where(visible[..., None], sphere_part, 0.0)
-    return out.astype(np.float32)
+    out = np.empty((math.prod(lead), N_OBS), dtype=np.float32)
+    _observe(rows(q, lead, 1), rows(qd, lead, 1), rows(pose.com, lead, 1),
+             rows(sphere.position, lead, 1), rows(sphere.velocity, lead, 1),
+             rows(sphere.visible, lead, 0, np.bool_), rows(gaps, lead, 1),
+             actions.crouch_pose, actions.upper_index, polygon.center, polygon.normals,
+             polygon.offsets, neutral_com_z, GRAVITY, out)
+    return out.reshape(*lead, N_OBS)
+
+
+@numba.njit(cache=True, nogil=True)
+def _observe(q: np.ndarray, qd: np.ndarray, com: np.ndarray, position: np.ndarray,
+             velocity: np.ndarray, visible: np.ndarray, gaps: np.ndarray,
+             crouch_pose: np.ndarray, upper_index: np.ndarray, center: np.ndarray,
+             normals: np.ndarray, offsets: np.ndarray, neutral_com_z: float,
+             gravity: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (b, N_OBS) with the observations of b simulations (arguments as in
+    ``observe``, one row per simulation)."""
+    for b in range(out.shape[0]):
+        nearest = np.inf
+        for n in range(gaps.shape[1]):
+            nearest = min(nearest, gaps[b, n])
+        observe_row(q[b], qd[b], com[b], position[b], velocity[b], visible[b], nearest,
+                    crouch_pose, upper_index, center, normals, offsets, neutral_com_z,
+                    gravity, out[b])
+
+
+@numba.njit(cache=True, nogil=True)
+def observe_row(q: np.ndarray, qd: np.ndarray, com: np.ndarray, position: np.ndarray,
+                velocity: np.ndarray, visible: bool, nearest: float, crouch_pose: np.ndarray,
+                upper_index: np.ndarray, center: np.ndarray, normals: np.ndarray,
+                offsets: np.ndarray, neutral_com_z: float, gravity: np.ndarray,
+                out: np.ndarray) -> None:
+    """Fill ``out`` (N_OBS,) with one simulation's observation (see the module's table):
+    joints q, qd (n,), CoM (3,) m, the sphere as seen (position, velocity (3,), visible)
+    and its ``nearest`` gap m to the body; the support polygon's ``center`` (2,),
+    ``normals`` (e, 2) and ``offsets`` (e,) as in ``SupportPolygon``. Compiled; shared by
+    ``observe`` and the batched task (``sim.batch_observation``)."""
+    crouch, crouch_rate, pose_norm = 0.0, 0.0, 0.0
+    for j in range(crouch_pose.shape[0]):
+        crouch += q[j] * crouch_pose[j]
+        crouch_rate += qd[j] * crouch_pose[j]
+        pose_norm += crouch_pose[j] * crouch_pose[j]
+    out[0] = min(max(crouch / pose_norm, 0.0), 1.0)
+    for k in range(6):
+        out[1 + k] = q[upper_index[k]]
+        out[12 + k] = qd[upper_index[k]]
+    out[7] = com[0] - center[0]
+    out[8] = com[1] - center[1]
+    out[9] = com[2] - neutral_com_z
+    margin = np.inf  # SupportPolygon.signed_margin
+    for e in range(normals.shape[0]):
+        margin = min(margin, offsets[e] - com[0] * normals[e, 0] - com[1] * normals[e, 1])
+    out[10] = margin
+    out[11] = crouch_rate / pose_norm
+    if not visible:
+        out[18:] = 0.0
+        return
+    rx, ry, rz = position[0] - com[0], position[1] - com[1], position[2] - com[2]
+    vx, vy, vz = velocity[0], velocity[1], velocity[2]
+    v_xy = vx * vx + vy * vy  # the pass: the path's horizontally closest point
+    t_pass = -(rx * vx + ry * vy) / v_xy if v_xy > 0 else 0.0
+    t_pass = min(max(t_pass if np.isfinite(t_pass) else 0.0, 0.0), PASS_HORIZON_S)
+    fall = 0.5 * t_pass * t_pass
+    out[18] = 1.0
+    out[19], out[20], out[21] = rx, ry, rz
+    out[22], out[23], out[24] = vx, vy, vz
+    out[25] = nearest
+    out[26] = np.sqrt(vx * vx + vy * vy + vz * vz)
+    out[27] = rx + vx * t_pass + gravity[0] * fall
+    out[28] = ry + vy * t_pass + gravity[1] * fall
+    out[29] = rz + vz * t_pass + gravity[2] * fall
+    out[30] = t_pass

@@ -25,11 +25,13 @@ that could lose less by falling than by being hit learns to throw itself over.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
-from sim.geometry import SupportPolygon
+from sim.geometry import SupportPolygon, rows
 from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
@@ -74,33 +76,59 @@ def equation1(alpha: np.ndarray) -> np.ndarray:
     return np.where(alpha > 0, -np.exp(alpha / 100.0) / 100.0, 0.0)
 
 
-def relative_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Return the rotation angle (...,) rad between frames a and b (..., 3, 3)."""
-    cos = (np.einsum("...ij,...ij->...", a, b) - 1.0) / 2.0
-    return np.arccos(np.clip(cos, -1.0, 1.0))
-
-
 def step_alphas(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
                 config: RewardConfig) -> dict[str, np.ndarray]:
     """Return each step term's alpha (...,) in degrees or centimetres."""
-    rot = pose.body_rotations
-    thigh_tilt = np.arccos(np.clip(rot[..., list(bodies.thighs), 2, 2], -1.0, 1.0)).sum(axis=-1)
-    torso = relative_angle(rot[..., bodies.torso, :, :], rot[..., bodies.waist, :, :])
-    neck = relative_angle(rot[..., bodies.head, :, :], rot[..., bodies.torso, :, :])
-    com_offset = np.linalg.norm(pose.com[..., :2] - polygon.center, axis=-1)
-    return {
-        "crouch": config.crouch_scale * np.degrees(thigh_tilt),
-        "torso": config.torso_scale * np.degrees(torso),
-        "neck": config.neck_scale * np.degrees(neck),
-        "com": config.com_scale * 100.0 * com_offset,
-    }
+    alphas = _alpha_array(pose, bodies, polygon, config)
+    return {name: alphas[..., k] for k, name in enumerate(STEP_TERMS)}
 
 
 def step_rewards(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
                  config: RewardConfig) -> dict[str, np.ndarray]:
     """Return each step reward term (...,) by Equation 1."""
-    return {name: config.step_weight * equation1(alpha)
-            for name, alpha in step_alphas(pose, bodies, polygon, config).items()}
+    rewards = config.step_weight * equation1(_alpha_array(pose, bodies, polygon, config))
+    return {name: rewards[..., k] for k, name in enumerate(STEP_TERMS)}
+
+
+def _alpha_array(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
+                 config: RewardConfig) -> np.ndarray:
+    """Return the alphas (..., 4) of ``STEP_TERMS`` in order (one compiled pass)."""
+    lead = pose.com.shape[:-1]
+    out = np.empty((math.prod(lead), len(STEP_TERMS)))
+    _alphas(rows(pose.body_rotations, lead, 3), rows(pose.com, lead, 1),
+            np.array(bodies.thighs), bodies.torso, bodies.waist, bodies.head, polygon.center,
+            np.array([config.crouch_scale, config.torso_scale, config.neck_scale,
+                      config.com_scale]), out)
+    return out.reshape(*lead, len(STEP_TERMS))
+
+
+@numba.njit(cache=True, nogil=True)
+def _relative_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Return the rotation angle rad between frames a and b (3, 3): from the trace of
+    a^T b, 1 + 2 cos(angle)."""
+    trace = 0.0
+    for i in range(3):
+        for j in range(3):
+            trace += a[i, j] * b[i, j]
+    return np.arccos(min(max((trace - 1.0) / 2.0, -1.0), 1.0))
+
+
+@numba.njit(cache=True, nogil=True)
+def _alphas(rot: np.ndarray, com: np.ndarray, thighs: np.ndarray, torso: int, waist: int,
+            head: int, center: np.ndarray, scales: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (b, 4) with the alphas of body rotations (b, n_parts, 3, 3) and CoMs
+    (b, 3) m: the thighs' total tilt from vertical, the torso against the waist and the
+    head against the torso in degrees, the CoM's offset from ``center`` in centimetres,
+    each times its scale."""
+    for b in range(out.shape[0]):
+        tilt = 0.0
+        for k in thighs:
+            tilt += np.arccos(min(max(rot[b, k, 2, 2], -1.0), 1.0))
+        out[b, 0] = scales[0] * np.degrees(tilt)
+        out[b, 1] = scales[1] * np.degrees(_relative_angle(rot[b, torso], rot[b, waist]))
+        out[b, 2] = scales[2] * np.degrees(_relative_angle(rot[b, head], rot[b, torso]))
+        dx, dy = com[b, 0] - center[0], com[b, 1] - center[1]
+        out[b, 3] = scales[3] * 100.0 * np.sqrt(dx * dx + dy * dy)
 
 
 def hit_reward(rank: np.ndarray, max_rank: int, config: RewardConfig) -> np.ndarray:

@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.geometry import BOX, CAPSULE, SPHERE, PartShapes, SupportPolygon, part_distances
+from sim.geometry import (
+    BOX,
+    CAPSULE,
+    SPHERE,
+    PartShapes,
+    SupportPolygon,
+    ballistic_points,
+    part_distances,
+    path_samples,
+    swept_contact,
+)
 
 
 def _shapes() -> PartShapes:
@@ -76,6 +86,42 @@ def test_batched_distances_match_one_at_a_time_for_parts_in_any_order(n_points: 
     np.testing.assert_allclose(
         aligned, part_distances(points, centers[0], np.broadcast_to(np.eye(3), (3, 5, 3, 3)),
                                 shapes), atol=1e-12)
+
+
+def test_swept_contact_matches_the_path_checked_point_by_point(rig) -> None:
+    # Thousands of random spheres (up to 25 m/s, some inside the body) against two random
+    # poses of the rig's parts each: the first touching point, its deepest part and the
+    # smallest gap equal those of every path point measured with part_distances, the
+    # distances blended from the start pose to the end pose where the body moves.
+    rng = np.random.default_rng(11)
+    shapes, m = rig.shapes, 3000
+    n = len(shapes.names)
+    poses = [(shapes.neutral_centers + rng.normal(scale=0.03, size=(m, n, 3)),
+              np.linalg.qr(np.eye(3) + rng.normal(scale=0.2, size=(m, n, 3, 3)))[0])
+             for _ in range(2)]
+    position = shapes.neutral_centers[rng.integers(n, size=m)] + rng.normal(scale=0.15,
+                                                                            size=(m, 3))
+    velocity = rng.normal(size=(m, 3))
+    velocity *= rng.uniform(0.5, 25.0, (m, 1)) / np.linalg.norm(velocity, axis=1,
+                                                                keepdims=True)
+    radius, moving = rng.uniform(0.03, 0.12, m), rng.random(m) < 0.8
+    dt = 0.02
+    n_path = path_samples(25.0 + 9.81 * dt, dt, 0.01)
+    hit, part, min_gap = swept_contact(position, velocity, dt, n_path, poses[0], poses[1],
+                                       moving, radius, shapes)
+    points = ballistic_points(position, velocity, dt, n_path)
+    d0 = part_distances(points, *poses[0], shapes)
+    d1 = part_distances(points, *poses[1], shapes)
+    f = (np.arange(1, n_path + 1) / n_path)[None, :, None] * moving[:, None, None]
+    gaps = (1 - f) * d0 + f * d1 - radius[:, None, None]
+    touching = (gaps < 0).any(axis=2)
+    first = np.argmax(touching, axis=1)
+    expected_part = np.where(touching.any(axis=1),
+                             np.argmin(gaps[np.arange(m), first], axis=1), -1)
+    assert 0.2 < hit.mean() < 0.8  # both outcomes well represented
+    np.testing.assert_array_equal(hit, touching.any(axis=1))
+    np.testing.assert_array_equal(part, expected_part)
+    np.testing.assert_allclose(min_gap, gaps.min(axis=(1, 2)), atol=1e-12)
 
 
 def test_support_polygon_margin() -> None:
