@@ -71,15 +71,6 @@ def test_range_length_and_read_only_errors(sdk: Sdk) -> None:
     assert ph.write4ByteTxRx(port, 1, PRESENT_POSITION, 0)[1] == ErrorNumber.ACCESS
 
 
-def test_goal_position_is_clamped_to_the_limits(sdk: Sdk) -> None:
-    port, ph, chain = sdk
-    servo = rig_firmware().servos[1]
-    assert ph.write4ByteTxRx(port, 2, GOAL_POSITION, 4000) == (COMM_SUCCESS, 0)
-    assert chain.servo(2).get(Reg.GOAL_POSITION) == servo.max_position_ticks
-    assert ph.write4ByteTxRx(port, 2, GOAL_POSITION, 10) == (COMM_SUCCESS, 0)
-    assert chain.servo(2).get(Reg.GOAL_POSITION) == servo.min_position_ticks
-
-
 def test_reg_write_waits_for_action(sdk: Sdk) -> None:
     port, ph, chain = sdk
     assert ph.regWriteTxRx(port, 4, 65, 1, [1]) == (COMM_SUCCESS, 0)

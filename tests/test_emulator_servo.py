@@ -62,6 +62,8 @@ def test_an_in_range_write_succeeds_unless_eeprom_with_torque_on(
         high = servo.get(limit)
         low = -high
     value = data.draw(st.integers(low, high))
+    if reg.name is Reg.OPERATING_MODE:
+        value = data.draw(st.sampled_from(sorted(XM430_W350.operating_modes)))
     if reg.name is Reg.TORQUE_ENABLE and torque:
         value = 1  # turning torque off would make the EEPROM case moot
     error = servo.write(reg.address, to_unsigned(value, reg.size).to_bytes(reg.size, "little"))

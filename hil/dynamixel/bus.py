@@ -432,8 +432,9 @@ class DynamixelBus:
                              persist_s: float | None = None) -> np.ndarray:
         """Send goal positions (n,) rad, canonical order, in one sync write.
 
-        Goals are rounded to ticks and clamped to each servo's position limits (as the
-        firmware would clamp them); returns the goals sent, (n,) rad. Isolated servos get
+        Goals are rounded to ticks and clamped to each servo's position limits (the
+        firmware refuses a goal beyond them, and a sync write has no reply to say so: the
+        servo would keep its old goal); returns the goals sent, (n,) rad. Isolated servos get
         none. ValueError for a wrong shape or a non-finite value: nothing is sent.
         ``persist_s``: see ``_retry``.
         """

@@ -25,9 +25,9 @@ from hil.dynamixel.control_table import (
     BAUD_RATES,
     BUS_WATCHDOG_UNIT_MS,
     DRIVE_MODE_REVERSE,
-    POSITION_CONTROL_MODE,
     RETURN_DELAY_UNIT_US,
     ModelSpec,
+    OperatingMode,
     Reg,
     model_named,
 )
@@ -110,7 +110,7 @@ class ServoConfig:
         values = [
             (Reg.RETURN_DELAY_TIME, bus.return_delay_time_us // RETURN_DELAY_UNIT_US),
             (Reg.DRIVE_MODE, DRIVE_MODE_REVERSE if self.direction < 0 else 0),
-            (Reg.OPERATING_MODE, POSITION_CONTROL_MODE),
+            (Reg.OPERATING_MODE, int(OperatingMode.POSITION)),
             (Reg.HOMING_OFFSET, self.homing_offset_ticks),
             (Reg.VELOCITY_LIMIT, self.velocity_limit),
             (Reg.MAX_POSITION_LIMIT, self.max_position_ticks),

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from enum import Enum, StrEnum
+from enum import Enum, IntEnum, StrEnum
 from types import MappingProxyType
 
 
@@ -138,8 +138,30 @@ HARDWARE_ERRORS: Mapping[int, str] = MappingProxyType(
 DRIVE_MODE_REVERSE = 0x01
 HOMING_OFFSET_POSITION_MODE_TICKS = 1024
 """|Homing Offset| honoured in Position Control Mode; larger ones are ignored (e-manual)."""
-# Operating Mode (11) value for (single-turn) position control.
-POSITION_CONTROL_MODE = 3
+
+
+class OperatingMode(IntEnum):
+    """Operating Mode (11) values (e-manual, X-series control table, Operating Mode(11)).
+
+    https://emanual.robotis.com/docs/en/dxl/x/xm430-w350/#operating-mode11
+    """
+
+    CURRENT = 0
+    VELOCITY = 1
+    POSITION = 3  # single turn, within Min/Max Position Limit; the factory setting
+    EXTENDED_POSITION = 4  # multi-turn, +-256 rev, position limits not applied
+    CURRENT_BASED_POSITION = 5  # multi-turn, position limits not applied
+    PWM = 16
+
+
+# Operating modes of the XM430/XM540 (all six) and of the XL430 (no current sensing).
+ALL_OPERATING_MODES = frozenset(OperatingMode)
+XL430_OPERATING_MODES = frozenset(
+    (OperatingMode.VELOCITY, OperatingMode.POSITION, OperatingMode.EXTENDED_POSITION,
+     OperatingMode.PWM)
+)
+EXTENDED_POSITION_TICKS = 1_048_575
+"""|Goal Position| allowed in the multi-turn position modes, ticks (256 rev)."""
 # Baud Rate (8) register value -> bits per second.
 BAUD_RATES: Mapping[int, int] = MappingProxyType(
     {0: 9600, 1: 57600, 2: 115200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000}
@@ -148,6 +170,24 @@ BAUD_RATES: Mapping[int, int] = MappingProxyType(
 RETURN_DELAY_UNIT_US = 2
 BUS_WATCHDOG_UNIT_MS = 20
 POSITION_TICKS_PER_REV = 4096
+
+
+@dataclass(frozen=True)
+class IndirectBlock:
+    """``count`` Indirect Address registers (2 bytes each, from ``address``) and the
+    Indirect Data bytes (from ``data``) they point; each address register's factory value
+    points at its own data byte."""
+
+    address: int
+    data: int
+    count: int
+
+
+# X-series Protocol 2.0: Indirect Address 1..28 (168..) / Data 1..28 (224..) and
+# Address 29..56 (578..) / Data 29..56 (634..); an address may point at 64..661 (RAM).
+# https://emanual.robotis.com/docs/en/dxl/x/xm430-w350/#indirect-address
+INDIRECT_BLOCKS = (IndirectBlock(168, 224, 28), IndirectBlock(578, 634, 28))
+INDIRECT_TARGETS = (64, 661)
 VELOCITY_UNIT_RPM = 0.229
 PROFILE_ACCELERATION_UNIT_RPM2 = 214.577
 CURRENT_UNIT_MA = 2.69
@@ -158,13 +198,17 @@ class ModelSpec:
     """A servo model: its model number, control table and unit sizes.
 
     ``fast_sync_read_firmware`` is the lowest firmware version that answers Fast Sync Read
-    (ROBOTIS added it to the X-series in firmware v45).
+    (ROBOTIS added it to the X-series in firmware v45), ``clear_firmware`` the lowest that
+    knows the Clear instruction (v42, Protocol 2.0 e-manual, Clear).
     """
 
     name: str
     model_number: int
     registers: Mapping[Reg, Register] = field(repr=False)
+    operating_modes: frozenset[OperatingMode] = ALL_OPERATING_MODES
+    indirect: tuple[IndirectBlock, ...] = INDIRECT_BLOCKS
     fast_sync_read_firmware: int = 45
+    clear_firmware: int = 42
 
     def register(self, name: Reg) -> Register:
         """Return the register ``name``; KeyError naming the model if it has none."""
@@ -180,7 +224,9 @@ class ModelSpec:
     @property
     def table_size(self) -> int:
         """Return the number of bytes from address 0 to the end of the last register."""
-        return max(r.address + r.size for r in self.registers.values())
+        ends = [r.address + r.size for r in self.registers.values()]
+        ends += [b.data + b.count for b in self.indirect]
+        return max(ends)
 
 
 E, R = Area.EEPROM, Area.RAM
@@ -284,6 +330,7 @@ XL430_W250 = ModelSpec(
         },
         (Register(Reg.PRESENT_LOAD, 126, 2, Access.R, R, "0.1 %", -1000, 1000, 0, True),),
     ),
+    operating_modes=XL430_OPERATING_MODES,
 )
 
 MODELS: Mapping[str, ModelSpec] = MappingProxyType(

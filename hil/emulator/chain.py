@@ -5,8 +5,8 @@ motion to the present moment of the chain's clock, carries out every complete
 instruction packet and returns the replies, each with the clock time from which it may
 be read (Return Delay Time and injected delays). Everything happens synchronously inside
 ``receive``; nothing runs in the background. Instructions: ping (and broadcast ping),
-read, write, reg write, action, factory reset, reboot, sync read/write, fast sync read,
-bulk read/write and fast bulk read. The fast variants answer with one packet built by
+read, write, reg write, action, factory reset, reboot, clear, sync read/write, fast sync
+read, bulk read/write and fast bulk read. The fast variants answer with one packet built by
 all the servos in turn (each block ``error, id, data, CRC`` with the CRC running over
 everything before it, the last one being the packet's CRC); like the SDK that reads it,
 it is not byte-stuffed.
@@ -23,14 +23,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.dynamixel.config import FirmwareConfig
-from hil.dynamixel.control_table import BUS_WATCHDOG_UNIT_MS, RETURN_DELAY_UNIT_US, Reg
+from hil.dynamixel.control_table import (
+    BUS_WATCHDOG_UNIT_MS,
+    RETURN_DELAY_UNIT_US,
+    OperatingMode,
+    Reg,
+)
 from hil.dynamixel.units import (
     acceleration_units_to_rad_s2,
     rad_s_to_velocity_units,
     velocity_units_to_rad_s,
 )
 from hil.emulator.faults import REPLY_FAULTS, Fault, FaultKind
-from hil.emulator.motion import IdealMotion, MotionModel, profile_step
+from hil.emulator.motion import IdealMotion, MotionModel, profile_step, velocity_step
 from hil.emulator.mounting import Mounting
 from hil.emulator.protocol import (
     BROADCAST_ID,
@@ -238,6 +243,8 @@ class EmulatedChain:
             # The servo answers first (with its old state and timing), then restarts.
             self._deferred.append(servo.reboot)
             error = ErrorNumber.NONE
+        elif inst == Instruction.CLEAR:
+            error = servo.clear(params)
         elif inst == Instruction.FACTORY_RESET and len(params) == 1:
             error = servo.check_factory_reset(params[0])
             if error is ErrorNumber.NONE:
@@ -430,8 +437,15 @@ class EmulatedChain:
         if span <= 0:
             return
         servos = self.servos
-        torque = np.array([s.torque_enabled for s in servos])
+        driven = np.array([s.driven for s in servos])
         goals = np.array([s.joint_rad(s.get(Reg.GOAL_POSITION)) for s in servos])
+        # Velocity Control Mode follows Goal Velocity under Profile Acceleration (e-manual,
+        # Goal Velocity(104)); the position modes follow Goal Position.
+        velocity_mode = np.array([s.operating_mode == OperatingMode.VELOCITY for s in servos])
+        goal_velocities = velocity_units_to_rad_s(
+            np.array([s.register_velocity_sign() * s.get(Reg.GOAL_VELOCITY) for s in servos],
+                     float)
+        )
         limit = np.array([s.get(Reg.VELOCITY_LIMIT) for s in servos], float)
         profile = np.array([s.get(Reg.PROFILE_VELOCITY) for s in servos], float)
         accel = np.array([s.get(Reg.PROFILE_ACCELERATION) for s in servos], float)
@@ -445,10 +459,14 @@ class EmulatedChain:
         steps = max(1, math.ceil(span / self.max_substep_s - 1e-9))
         dt = span / steps
         for _ in range(steps):
-            trajectory, velocity = profile_step(
+            by_position = profile_step(
                 trajectory, velocity, goals, max_velocity, max_acceleration, dt
             )
-            positions, velocities = self.motion.step(dt, trajectory, torque)
+            by_velocity = velocity_step(trajectory, velocity, goal_velocities,
+                                        max_acceleration, dt)
+            trajectory = np.where(velocity_mode, by_velocity[0], by_position[0])
+            velocity = np.where(velocity_mode, by_velocity[1], by_position[1])
+            positions, velocities = self.motion.step(dt, trajectory, driven)
         for servo, traj, vel in zip(servos, trajectory, velocity, strict=True):
             servo.trajectory_rad, servo.trajectory_velocity = float(traj), float(vel)
         self._time = until
@@ -463,7 +481,7 @@ class EmulatedChain:
             if stuck is not None:
                 positions[i], velocities[i] = stuck, 0.0
             servo.present_rad = float(positions[i])
-            if not servo.torque_enabled:
+            if not servo.driven:
                 servo.trajectory_rad, servo.trajectory_velocity = servo.present_rad, 0.0
         # Registers are in each servo's firmware frame (Drive Mode, Homing Offset).
         sign = np.array([s.register_velocity_sign() for s in self.servos])

@@ -2,7 +2,9 @@
 
 The emulator splits motion the way the servo does. The firmware's profile generator
 (``profile_step``) turns each Goal Position into a trajectory limited by Profile Velocity,
-Profile Acceleration and Velocity Limit (it is what Position/Velocity Trajectory report).
+Profile Acceleration and Velocity Limit (it is what Position/Velocity Trajectory report);
+in Velocity Control Mode (``velocity_step``) the trajectory's velocity ramps toward Goal
+Velocity under Profile Acceleration instead.
 A ``MotionModel`` then moves the motors toward that trajectory and says where they are:
 ``IdealMotion`` tracks it exactly; a model driven by the MuJoCo twin can take its place
 (joint targets in, joint positions and velocities out), so that Present Position comes
@@ -79,3 +81,21 @@ def profile_step(
         np.where(arrived, goals, positions + travel),
         np.where(arrived, 0.0, new_velocities),
     )
+
+
+def velocity_step(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    goal_velocities: np.ndarray,
+    max_acceleration: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance the trajectory ``dt`` s toward ``goal_velocities``; return (positions, velocities).
+
+    Velocity Control Mode's profile: the velocity changes by at most ``max_acceleration``
+    (``inf``: at once) and the position follows it without bound. Arrays (n,) in rad,
+    rad/s and rad/s^2.
+    """
+    step_limit = max_acceleration * dt
+    new_velocities = velocities + np.clip(goal_velocities - velocities, -step_limit, step_limit)
+    return positions + new_velocities * dt, new_velocities

@@ -27,12 +27,18 @@ class Instruction(IntEnum):
     ACTION = 0x05
     FACTORY_RESET = 0x06
     REBOOT = 0x08
+    CLEAR = 0x10
     SYNC_READ = 0x82
     SYNC_WRITE = 0x83
     FAST_SYNC_READ = 0x8A
     BULK_READ = 0x92
     BULK_WRITE = 0x93
     FAST_BULK_READ = 0x9A
+
+
+# Clear's parameters: option 0x01 (multi-turn) and four fixed bytes (Protocol 2.0
+# e-manual, Clear: https://emanual.robotis.com/docs/en/dxl/protocol2/#clear).
+CLEAR_MULTI_TURN = bytes((0x01, 0x44, 0x58, 0x4C, 0x22))
 
 
 class ErrorNumber(IntEnum):
