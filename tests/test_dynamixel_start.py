@@ -113,6 +113,10 @@ def test_a_watchdog_tripped_once_by_a_stall_is_re_armed() -> None:
     backend.enable()
     assert backend.bus.stats.watchdog_rearms == 1
     assert all(s.get(Reg.BUS_WATCHDOG) == 5 and s.torque_enabled for s in chain.servos)
+    # The trip left Profile Velocity/Acceleration at 0 (unlimited); they are written again.
+    for servo, config in zip(chain.servos, rig_firmware().servos, strict=True):
+        assert servo.get(Reg.PROFILE_VELOCITY) == config.profile_velocity
+        assert servo.get(Reg.PROFILE_ACCELERATION) == config.profile_acceleration
 
 
 def test_the_latency_timer_is_read_from_sysfs_and_warned_about_above_1_ms(

@@ -16,7 +16,7 @@ from hil.dynamixel.units import (
 from hil.emulator.chain import EmulatedChain
 from hil.emulator.faults import Fault, FaultKind
 from hil.emulator.motion import IdealMotion, profile_step
-from tests.dynamixel_fixtures import ManualClock, emulated_bus
+from tests.dynamixel_fixtures import ManualClock, emulated_bus, rig_firmware
 
 # left_ankle_pitch (XM540-W270): Profile Velocity 117 units, Profile Acceleration 100.
 V_MAX = 117 * RAD_S_PER_VELOCITY_UNIT
@@ -103,8 +103,10 @@ def test_bus_watchdog_stops_a_silent_host_and_refuses_goals() -> None:
     bus.write_goal_positions(goals)
     clock.advance(0.05)
     assert bus.read_state().positions[0] == stopped_at
-    bus.set_torque(True)  # clears and re-arms the watchdog
+    assert servo.get(Reg.PROFILE_VELOCITY) == 0  # the trip left the profile unlimited
+    bus.set_torque(True)  # clears and re-arms the watchdog, writes the profile again
     assert servo.get(Reg.BUS_WATCHDOG) == 5
+    assert servo.get(Reg.PROFILE_VELOCITY) == rig_firmware().servos[0].profile_velocity
 
 
 def test_stuck_servo_stops_moving_at_the_chosen_time() -> None:

@@ -331,7 +331,8 @@ class DynamixelBus:
         """Turn every servo's torque on or off, arming or disarming the Bus Watchdog.
 
         On: HardwareAlertError if a servo has a latched hardware error (reboot it first);
-        goals are set to the present positions (nothing jumps), a tripped watchdog is
+        goals are set to the present positions (nothing jumps), the configured profile is
+        written (``write_profile``), a tripped watchdog is
         cleared, torque goes on servo by servo (each confirmed), and only then is the Bus
         Watchdog armed, in one sync write, and read back in one sync read
         (``arm_watchdog``): so no transfer to other servos can race a servo's armed
@@ -341,6 +342,7 @@ class DynamixelBus:
             state = self.read_state()
             self.raise_for_alerts(state)
             self.write_goal_positions(state.positions)
+            self.write_profile()
             for servo in self.config.servos:
                 self.write_register(servo, Reg.BUS_WATCHDOG, 0)  # clears a tripped one
                 self.write_register(servo, Reg.TORQUE_ENABLE, 1)
@@ -349,6 +351,18 @@ class DynamixelBus:
             for servo in self.config.servos:
                 self.write_register(servo, Reg.TORQUE_ENABLE, 0)
                 self.write_register(servo, Reg.BUS_WATCHDOG, 0)
+
+    def write_profile(self) -> None:
+        """Write every servo's configured Profile Acceleration and Velocity (two sync writes).
+
+        A Bus Watchdog that fired leaves both at 0, no limit (e-manual, Bus Watchdog(98)
+        example): cleared without this, the watchdog would let the next goal run at the
+        servo's full speed and acceleration.
+        """
+        servos = self.config.servos
+        self._sync_write_register(Reg.PROFILE_ACCELERATION,
+                                  [s.profile_acceleration for s in servos])
+        self._sync_write_register(Reg.PROFILE_VELOCITY, [s.profile_velocity for s in servos])
 
     def arm_watchdog(self, attempts: int = 3) -> None:
         """Arm every servo's Bus Watchdog in one sync write and read it back in one sync read.
@@ -379,6 +393,7 @@ class DynamixelBus:
                 break
             self.stats.watchdog_rearms += 1
             self._sync_write_register(Reg.BUS_WATCHDOG, [0] * len(self._ids))  # clears it
+            self.write_profile()
         ms = self.config.bus.bus_watchdog_ms
         if tripped:
             raise VerifyError(
