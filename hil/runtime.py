@@ -91,6 +91,7 @@ from hil.tracker import (
     load_key,
     load_replay,
     parse_tracker_spec,
+    sequence_file_for,
 )
 from sim.actions import ACTION_NAMES
 from sim.config import DodgeConfig, load_config
@@ -255,9 +256,12 @@ def _tracking(options: RunOptions, tracker: TrackerSpec, twin: Twin, task: Dodge
     """Return the tracker prepared from the options (RunRefused naming a bad input)."""
     if isinstance(tracker, UdpSpec):
         try:
-            key = load_key(options.tracker_key) if options.tracker_key is not None else None
+            key_file = options.tracker_key
+            key = load_key(key_file) if key_file is not None else None
+            marks = sequence_file_for(key_file) if key_file is not None else None
             return _Tracking(UdpFeed(UdpConfig(tracker.host, tracker.port, key=key,
-                                               allow=options.tracker_allow)))
+                                               allow=options.tracker_allow,
+                                               sequence_file=marks)))
         except (OSError, ValueError) as exc:
             raise RunRefused(str(exc)) from exc
     if isinstance(tracker, ReplaySpec):

@@ -16,7 +16,9 @@ Feeds, chosen by ``--tracker`` (``parse_tracker_spec``):
   those 36 bytes under the shared key; little-endian; ``encode_signed`` writes it,
   ``tools/track_send.py`` is a client to copy). A datagram whose sequence number is not
   above the last accepted one is a replay and is refused, before its MAC is computed (a
-  flood of replays costs a header check each). Without a key the feed listens only on a
+  flood of replays costs a header check each); with ``sequence_file`` the last accepted
+  number outlives the run, so a datagram recorded in one run is a replay in the next.
+  Without a key the feed listens only on a
   loopback address (any other is refused: unauthenticated input never comes from the
   network) and takes unsigned datagrams, JSON
   ``{"t": 12.345, "p": [x, y, z]}`` or ``{"t": 12.345, "p": [x, y, z], "r": 0.04}``: ``t``
@@ -54,6 +56,7 @@ import hmac
 import ipaddress
 import json
 import math
+import os
 import select
 import socket
 import struct
@@ -225,7 +228,10 @@ class UdpConfig:
     is the minimum delay. ``max_ahead_s`` s: a ``t`` further ahead of the learnt sender
     clock is dropped (``ahead``). ``resync_after``: this many consecutive well-formed
     datagrams with an earlier ``t``, or ahead, (a restarted tracker, a clock step) make the
-    feed accept the sender's new clock.
+    feed accept the sender's new clock. ``sequence_file``: where the high-water mark of
+    signed sequence numbers is kept between runs (``open_high_water``; ``hil run`` keeps it
+    beside the key file, ``sequence_file_for``); None: for this feed's life only, so a
+    datagram recorded in an earlier run would be taken once at the start of this one.
     """
 
     host: str = DEFAULT_HOST
@@ -239,6 +245,7 @@ class UdpConfig:
     max_ahead_s: float = 0.25
     resync_after: int = 50
     plausible: Plausible = field(default_factory=Plausible)
+    sequence_file: Path | None = None
 
     def __post_init__(self) -> None:
         if self.key is None and not _is_loopback(self.host):
@@ -253,6 +260,29 @@ class UdpConfig:
 
 
 MIN_KEY_BYTES = 16
+
+
+def sequence_file_for(key_file: Path) -> Path:
+    """Return where ``hil run`` keeps the sequence high-water mark of ``key_file``'s key."""
+    return key_file.with_name(key_file.name + ".seq")
+
+
+def open_high_water(path: Path) -> tuple[int, int]:
+    """Open (or create, owner-only) a sequence high-water mark; return (descriptor, mark).
+
+    The file holds, as 8 little-endian bytes, the lowest sequence number still acceptable
+    (the last accepted one + 1; 0 when new). It is written back at once, so the later
+    updates (``os.pwrite`` over the same 8 bytes) never need disk space mid-run.
+    """
+    try:
+        descriptor = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
+    except OSError as exc:
+        raise OSError(exc.errno, f"tracker: cannot keep the sequence numbers seen in {path} "
+                      f"({exc.strerror}); make its directory writable") from exc
+    stored = os.pread(descriptor, 8, 0)
+    mark = int.from_bytes(stored, "little") if len(stored) == 8 else 0
+    os.pwrite(descriptor, mark.to_bytes(8, "little"), 0)
+    return descriptor, mark
 SO_RXQ_OVFL = 40  # Linux: ancillary count of datagrams the kernel dropped (socket(7))
 
 
@@ -396,6 +426,14 @@ class UdpFeed(TrackerFeed):
         self._kernel_drops = 0
         self._last_t = -math.inf
         self._last_sequence = -1
+        self._high_water: int | None = None
+        if config.sequence_file is not None:
+            try:
+                self._high_water, next_sequence = open_high_water(config.sequence_file)
+            except OSError:
+                self._socket.close()
+                raise
+            self._last_sequence = next_sequence - 1
         self._delays: collections.deque[float] = collections.deque(maxlen=config.clock_window)
         self._backwards = 0  # consecutive NON_MONOTONIC drops
         self._ahead = 0  # consecutive AHEAD drops
@@ -511,6 +549,8 @@ class UdpFeed(TrackerFeed):
                                        data[SIGNED_BODY.size:]):
                 return DropReason.BAD_MAC
             self._last_sequence = sequence  # authentic: even a sample dropped below is spent
+            if self._high_water is not None:
+                os.pwrite(self._high_water, (sequence + 1).to_bytes(8, "little"), 0)
             values = [t, x, y, z] if radius == 0.0 else [t, x, y, z, radius]
             parsed = _checked_values(values, self.config.plausible)
         if not isinstance(parsed, DropReason) and not parsed[0] > self._last_t:
@@ -518,8 +558,12 @@ class UdpFeed(TrackerFeed):
         return parsed
 
     def close(self) -> None:
-        """Close the socket."""
+        """Close the socket, and the high-water mark once it is on disk."""
         self._socket.close()
+        if self._high_water is not None:
+            os.fsync(self._high_water)
+            os.close(self._high_water)
+            self._high_water = None
 
 
 # --- replay -----------------------------------------------------------------------------

@@ -78,6 +78,32 @@ def test_a_replay_is_refused_even_when_it_arrives_before_newer_ones(feed: UdpFee
     assert len(feed.poll(2.0)) == 2 and feed.drops == {DropReason.REPLAYED: 1}
 
 
+def test_a_datagram_recorded_in_one_run_is_a_replay_in_the_next(tmp_path: Path) -> None:
+    marks = tmp_path / "tracker.key.seq"
+    recorded = encode_signed(KEY, 5, 1.0, (1.0, 0.0, 1.0))
+    first = UdpFeed(UdpConfig(port=0, key=KEY, sequence_file=marks))
+    try:
+        _send(first, recorded, encode_signed(KEY, 6, 1.01, (1.0, 0.0, 1.0)))
+        assert len(first.poll(2.0)) == 2
+    finally:
+        first.close()
+    assert marks.stat().st_mode & 0o777 == 0o600
+    for run in range(2):  # replayed at the start of each later run, before the tracker
+        feed = UdpFeed(UdpConfig(port=0, key=KEY, sequence_file=marks))
+        try:
+            _send(feed, recorded, encode_signed(KEY, 7 + run, 2.0, (1.0, 0.0, 1.0)))
+            assert len(feed.poll(3.0)) == 1 and feed.drops == {DropReason.REPLAYED: 1}
+        finally:
+            feed.close()
+    # Without a kept mark, the same replay is taken: what the file is for.
+    memoryless = UdpFeed(UdpConfig(port=0, key=KEY))
+    try:
+        _send(memoryless, recorded)
+        assert len(memoryless.poll(2.0)) == 1
+    finally:
+        memoryless.close()
+
+
 def test_without_a_key_signed_datagrams_are_not_taken_unchecked() -> None:
     udp = UdpFeed(UdpConfig(port=0))
     try:
@@ -157,6 +183,8 @@ def test_hil_run_follows_only_the_signed_tracker(tmp_path: Path, capsys,
     tracker = result.summary["tracker"]
     assert tracker["accepted"] == 40
     assert tracker["drops"] == {"unsigned": 40, "replayed": 40}
+    # The run kept its sequence high-water mark beside the key, for the next run.
+    assert (tmp_path / "tracker.key.seq").stat().st_size == 8
     seen = [t for t in result.ticks if t["sphere"] is not None]
     velocities = np.array([t["sphere"]["v"] for t in seen[3:]])
     np.testing.assert_allclose(velocities[:, :2], [[-5.0, 0.0]] * len(velocities), atol=0.5)
