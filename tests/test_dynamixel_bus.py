@@ -160,10 +160,13 @@ def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None
         bus.read_state(persist_s=0.05)
     elapsed = time.monotonic() - start
     # With the SDK's own timeout (34 ms a missing reply, twice a try: fast, then plain
-    # sync read) the three tries took 216 ms; now each try fits the measured latency.
-    # The bound leaves room for a loaded machine holding the test up.
-    assert elapsed < 0.15, elapsed
+    # sync read) the three tries took 216 ms; now each try fits the measured latency, so
+    # the waits for replies that never came add up to persist_s and one try more. (The
+    # wall clock bound is loose: a loaded machine holds the test up, not the bus.)
     assert bus.stats.retries >= 2 and bus.stats.timeouts == bus.stats.retries + 1
+    timeout_s = bus.reply_timeout_ms(SYNC_READ_BYTES + N, (STATUS_BYTES + STATE_LENGTH) * N) / 1000
+    assert bus.stats.timeouts * timeout_s < 0.05 + 2 * timeout_s < 0.15
+    assert elapsed < 1.0, elapsed
 
 
 @pytest.mark.parametrize("latency_s", [0.0, 0.016])
