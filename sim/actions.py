@@ -77,14 +77,14 @@ class ActionMap:
         return len(self.lower)
 
     def targets(self, action: np.ndarray) -> np.ndarray:
-        """Return joint targets (..., n_joints) rad for actions (..., 7), clipped to [-1, 1]."""
-        a = np.clip(np.nan_to_num(np.asarray(action, dtype=float), nan=0.0), -1.0, 1.0)
-        crouch = np.clip(a[..., :1], 0.0, 1.0)
-        out = crouch * self.crouch_pose
-        upper = a[..., 1:]
-        idx = self.upper_index
-        out[..., idx] = np.where(upper > 0, upper * self.upper[idx], -upper * self.lower[idx])
-        return out
+        """Return joint targets (..., n_joints) rad for actions (..., 7), clipped to [-1, 1]
+        (NaN: 0)."""
+        action = np.asarray(action)
+        lead = action.shape[:-1]
+        out = np.empty((math.prod(lead), self.n_joints))
+        _targets(rows(action, lead, 1), self.crouch_pose, self.upper_index, self.lower,
+                 self.upper, out)
+        return out.reshape(*lead, self.n_joints)
 
     def crouch_amount(self, q: np.ndarray) -> np.ndarray:
         """Return the crouch (...,) in [0, 1] of joint positions q (..., n): a projection."""
@@ -116,6 +116,20 @@ class ActionMap:
                         rows(target, lead, 1), dt, self.max_speed, self.max_acceleration,
                         crouch, self.lower, self.upper, moved, new_velocity)
         return moved.reshape(*lead, n), new_velocity.reshape(*lead, n)
+
+
+@numba.njit(cache=True, nogil=True)
+def _targets(action: np.ndarray, crouch_pose: np.ndarray, upper_index: np.ndarray,
+             lower: np.ndarray, upper: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (b, n) with the targets of actions (b, 7) (see ``ActionMap.targets``)."""
+    for b in range(out.shape[0]):
+        crouch = 0.0 if np.isnan(action[b, 0]) else min(max(action[b, 0], 0.0), 1.0)
+        for j in range(out.shape[1]):
+            out[b, j] = crouch * crouch_pose[j]
+        for k in range(upper_index.shape[0]):
+            a = 0.0 if np.isnan(action[b, 1 + k]) else min(max(action[b, 1 + k], -1.0), 1.0)
+            j = upper_index[k]
+            out[b, j] = a * upper[j] if a > 0 else -a * lower[j]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -29,13 +29,8 @@ from sim.config import DodgeConfig
 from sim.geometry import GRAVITY, path_samples, swept_contact
 from sim.observation import SphereState
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
-from sim.rewards import (
-    REWARD_TERMS,
-    STEP_TERMS,
-    RewardBodies,
-    hit_reward,
-    step_rewards,
-)
+from sim.rewards import REWARD_TERMS, RewardBodies
+from sim.step_outcome import OutcomeRules, step_outcome
 from sim.throws import Throw, ThrowSampler
 from sim.twin import BodyPose, Twin
 
@@ -111,7 +106,6 @@ class DodgeTask:
         self.bodies = RewardBodies(
             thighs=tuple(shapes.index(x) for x in desc.legs), torso=shapes.index(desc.torso),
             waist=shapes.index(desc.waist_parent), head=shapes.index(desc.head))
-        self.max_rank = int(shapes.vulnerability.max())
         ep = config.episode
         self.max_steps = round(ep.time_limit_s / self.dt)
         self.settle_steps = round(ep.settle_s / self.dt)
@@ -147,7 +141,13 @@ class DodgeTask:
         self.last_gap = np.full(n, np.inf)
         self.setpoint_vel = np.zeros((n, twin.n_joints))
         """The servo setpoints' velocities (n, n_joints) rad/s (the profile's state)."""
-        self.episode_terms = {name: np.zeros(n) for name in REWARD_TERMS}
+        self.episode_totals = np.zeros((n, len(REWARD_TERMS)))
+        """Each episode's sum of each reward term so far (n, 7), in ``REWARD_TERMS`` order."""
+        self.episode_terms = {name: self.episode_totals[:, k]
+                              for k, name in enumerate(REWARD_TERMS)}
+        """The same by name (views)."""
+        self.rules = OutcomeRules.of(twin, self.bodies, config.rewards, self.reach_xy,
+                                     config.episode.pass_clearance_m)
         self.end_pose = BodyPose(*(np.repeat(x[None], n, axis=0) for x in (
             still.part_centers, still.part_rotations, still.body_rotations, still.com)))
         """The body's pose at the end of each simulation's last step or reset: the next
@@ -207,8 +207,7 @@ class DodgeTask:
         self.min_clearance[ids] = np.inf
         self.last_gap[ids] = np.inf
         self.setpoint_vel[ids] = 0.0
-        for total in self.episode_terms.values():
-            total[ids] = 0.0
+        self.episode_totals[ids] = 0.0
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         obs, pose, _ = self._observe(ids)
         self.end_pose.part_centers[ids] = pose.part_centers
@@ -327,31 +326,12 @@ class DodgeTask:
         self.min_clearance = np.where(flying, np.minimum(self.min_clearance, self.last_gap),
                                       self.min_clearance)
 
-        sphere = self._sphere()
-        com_margin = obs[:, 10]
-        # Past: below the floor, or moving away from the body horizontally (the horizontal
-        # speed is constant in flight), beyond its horizontal reach and clear of every part
-        # (a lob rising above the head still comes down, so height does not count).
-        rel = sphere.position[:, :2] - pose.com[:, :2]
-        receding = (np.einsum("ij,ij->i", rel, sphere.velocity[:, :2]) > 0) & (
-            np.linalg.norm(rel, axis=1) > self.reach_xy + sphere.radius)
-        passed = flying & ~hit & (
-            (sphere.position[:, 2] < -sphere.radius)
-            | (receding & (gaps > self.config.episode.pass_clearance_m)))
-        fell = (com_margin < 0) & ~hit
-
-        terms = step_rewards(pose, self.bodies, twin.polygon, self.config.rewards)
-        # Motion for a sphere that would miss the still body is needless: priced higher.
-        price = np.where(self.near_miss, self.config.rewards.near_miss_step_scale, 1.0)
-        for name in STEP_TERMS:
-            terms[name] = terms[name] * price
-        rank = np.where(hit, twin.shapes.vulnerability[np.maximum(hit_part, 0)], 0)
-        terms["hit"] = np.where(hit, hit_reward(rank, self.max_rank, self.config.rewards), 0.0)
-        terms["fall"] = np.where(fell, self.config.rewards.fall, 0.0)
-        terms["dodge"] = np.where(passed, self.config.rewards.dodge, 0.0)
-        reward = sum(terms[name] for name in REWARD_TERMS)
-        for name in REWARD_TERMS:
-            self.episode_terms[name] += terms[name]
+        qa = twin.ball_qpos
+        passed, fell, term_array, reward = step_outcome(
+            self.rules, pose, (self.qpos[:, qa:qa + 3], self._sphere_velocity(), self.radius),
+            flying, gaps, obs[:, 10], hit, hit_part, self.near_miss)
+        self.episode_totals += term_array
+        terms = {name: term_array[:, k] for k, name in enumerate(REWARD_TERMS)}
 
         self.step_count += 1
         self.settle_left = np.where(passed, self.settle_steps, self.settle_left)
@@ -367,6 +347,8 @@ class DodgeTask:
         dodged = passed & (self.settle_steps == 0) | settled
         terminated = hit | fell | dodged
         truncated = ~terminated & (self.step_count >= self.max_steps)
-        outcome = np.select([hit, fell, dodged, truncated], [HIT, FELL, DODGED, TIMEOUT], RUNNING)
+        outcome = np.full(n, RUNNING)
+        for happened, code in ((truncated, TIMEOUT), (dodged, DODGED), (fell, FELL), (hit, HIT)):
+            outcome[happened] = code  # the last written wins: a hit before a fall, ...
         return StepResult(obs, np.asarray(reward, dtype=float), terminated, truncated, terms,
                           outcome, hit_part, self.min_clearance.copy())

@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from sim.geometry import GRAVITY
@@ -256,38 +257,60 @@ class SeenSphere:
     def push(self, position: np.ndarray, velocity: np.ndarray, visible: np.ndarray) -> None:
         """Record every simulation's true sphere state (n, 3) m, m/s, (n,) bool of this
         tick, and update what each sees."""
-        rows = np.arange(self.n)
-        newest = self.tick % self.depth
-        self.pos[rows, newest], self.vel[rows, newest], self.vis[rows, newest] = (
-            position, velocity, visible)
-        # Slots from before the episode hold no sphere (``forget``).
-        whole = np.floor(self.latency).astype(int)
-        frac = (self.latency - whole)[:, None]
-        late, later = (self.tick - whole) % self.depth, (self.tick - whole - 1) % self.depth
-        pos = (1 - frac) * self.pos[rows, late] + frac * self.pos[rows, later]
-        vel = (1 - frac) * self.vel[rows, late] + frac * self.vel[rows, later]
-        vis = self.vis[rows, late] & (self.vis[rows, later] | (frac[:, 0] == 0))
-        now = self.tick * self.dt
-        tracked = self.period > 0
-        due = tracked & vis & (now + 1e-9 >= self.next_sample)
-        tick = np.minimum(self.tick, self.steps)
-        kept = due & ~self.lost[rows, tick]
-        self.held_pos[kept] = pos[kept] + self.noise[kept, tick[kept], :3]
-        self.held_vel[kept] = vel[kept] + self.noise[kept, tick[kept], 3:]
-        self.held_at[kept] = now[kept]
-        self.samples = np.where(vis, self.samples + kept, 0)
-        self.next_sample = np.where(due, now + self.period, self.next_sample)
-        age = (now - self.held_at)[:, None]
-        carried = self.held_pos + self.held_vel * age + 0.5 * GRAVITY * age**2
-        self.seen_pos = np.where(tracked[:, None], carried, pos)
-        self.seen_vel = np.where(tracked[:, None], self.held_vel + GRAVITY * age, vel)
-        self.seen_vis = vis & (~tracked | (self.samples >= self.MIN_SAMPLES))
-        self.tick += 1
+        _push(position, velocity, np.asarray(visible, dtype=np.bool_), self.tick,
+              self.latency, self.period, self.noise, self.lost, self.dt, self.steps,
+              self.MIN_SAMPLES, GRAVITY, self.pos, self.vel, self.vis, self.next_sample,
+              self.held_pos, self.held_vel, self.held_at, self.samples, self.seen_pos,
+              self.seen_vel, self.seen_vis)
 
     def view(self, ids: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return what simulations ``ids`` see now: position (k, 3) m, velocity (k, 3) m/s,
         visible (k,) bool."""
         return self.seen_pos[ids], self.seen_vel[ids], self.seen_vis[ids]
+
+
+@numba.njit(cache=True, nogil=True)
+def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick: np.ndarray,
+          latency: np.ndarray, period: np.ndarray, noise: np.ndarray, lost: np.ndarray,
+          dt: float, steps: int, min_samples: int, gravity: np.ndarray, pos: np.ndarray,
+          vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray, held_pos: np.ndarray,
+          held_vel: np.ndarray, held_at: np.ndarray, samples: np.ndarray,
+          seen_pos: np.ndarray, seen_vel: np.ndarray, seen_vis: np.ndarray) -> None:
+    """Advance ``SeenSphere`` one tick for every simulation (its arrays, in place)."""
+    depth = pos.shape[1]
+    late_pos, late_vel = np.empty(3), np.empty(3)
+    for i in range(position.shape[0]):
+        newest = tick[i] % depth
+        pos[i, newest], vel[i, newest], vis[i, newest] = position[i], velocity[i], visible[i]
+        # The state ``latency`` ticks ago, between the two recorded ticks around it; slots
+        # from before the episode hold no sphere (``forget``).
+        whole = int(np.floor(latency[i]))
+        frac = latency[i] - whole
+        late, later = (tick[i] - whole) % depth, (tick[i] - whole - 1) % depth
+        for a in range(3):
+            late_pos[a] = (1 - frac) * pos[i, late, a] + frac * pos[i, later, a]
+            late_vel[a] = (1 - frac) * vel[i, late, a] + frac * vel[i, later, a]
+        seen = vis[i, late] and (vis[i, later] or frac == 0)
+        now = tick[i] * dt
+        tracked = period[i] > 0
+        due = tracked and seen and now + 1e-9 >= next_sample[i]
+        t = min(tick[i], steps)
+        kept = due and not lost[i, t]
+        if kept:
+            for a in range(3):
+                held_pos[i, a] = late_pos[a] + noise[i, t, a]
+                held_vel[i, a] = late_vel[a] + noise[i, t, 3 + a]
+            held_at[i] = now
+        samples[i] = samples[i] + kept if seen else 0
+        if due:
+            next_sample[i] = now + period[i]
+        age = now - held_at[i]
+        for a in range(3):  # a tracked sphere: its last sample carried along its arc
+            seen_pos[i, a] = (held_pos[i, a] + held_vel[i, a] * age
+                              + 0.5 * gravity[a] * age**2) if tracked else late_pos[a]
+            seen_vel[i, a] = held_vel[i, a] + gravity[a] * age if tracked else late_vel[a]
+        seen_vis[i] = seen and (not tracked or samples[i] >= min_samples)
+        tick[i] += 1
 
 
 class TwinChanges:

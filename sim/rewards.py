@@ -70,10 +70,11 @@ class RewardBodies:
     head: int
 
 
-def equation1(alpha: np.ndarray) -> np.ndarray:
-    """Return the paper's step reward for ``alpha`` (...,) >= 0 (deg or cm, see module)."""
-    alpha = np.asarray(alpha, dtype=float)
-    return np.where(alpha > 0, -np.exp(alpha / 100.0) / 100.0, 0.0)
+@numba.vectorize(["float64(float64)"], cache=True)
+def equation1(alpha: float) -> float:
+    """Return the paper's step reward for ``alpha`` >= 0 (deg or cm, see module); a numpy
+    ufunc over arrays, and callable from compiled code."""
+    return -np.exp(alpha / 100.0) / 100.0 if alpha > 0 else 0.0
 
 
 def step_alphas(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
@@ -81,13 +82,6 @@ def step_alphas(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
     """Return each step term's alpha (...,) in degrees or centimetres."""
     alphas = _alpha_array(pose, bodies, polygon, config)
     return {name: alphas[..., k] for k, name in enumerate(STEP_TERMS)}
-
-
-def step_rewards(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
-                 config: RewardConfig) -> dict[str, np.ndarray]:
-    """Return each step reward term (...,) by Equation 1."""
-    rewards = config.step_weight * equation1(_alpha_array(pose, bodies, polygon, config))
-    return {name: rewards[..., k] for k, name in enumerate(STEP_TERMS)}
 
 
 def _alpha_array(pose: BodyPose, bodies: RewardBodies, polygon: SupportPolygon,
@@ -117,20 +111,36 @@ def _relative_angle(a: np.ndarray, b: np.ndarray) -> float:
 def _alphas(rot: np.ndarray, com: np.ndarray, thighs: np.ndarray, torso: int, waist: int,
             head: int, center: np.ndarray, scales: np.ndarray, out: np.ndarray) -> None:
     """Fill ``out`` (b, 4) with the alphas of body rotations (b, n_parts, 3, 3) and CoMs
-    (b, 3) m: the thighs' total tilt from vertical, the torso against the waist and the
-    head against the torso in degrees, the CoM's offset from ``center`` in centimetres,
-    each times its scale."""
+    (b, 3) m (``alphas_row`` for each)."""
     for b in range(out.shape[0]):
-        tilt = 0.0
-        for k in thighs:
-            tilt += np.arccos(min(max(rot[b, k, 2, 2], -1.0), 1.0))
-        out[b, 0] = scales[0] * np.degrees(tilt)
-        out[b, 1] = scales[1] * np.degrees(_relative_angle(rot[b, torso], rot[b, waist]))
-        out[b, 2] = scales[2] * np.degrees(_relative_angle(rot[b, head], rot[b, torso]))
-        dx, dy = com[b, 0] - center[0], com[b, 1] - center[1]
-        out[b, 3] = scales[3] * 100.0 * np.sqrt(dx * dx + dy * dy)
+        alphas_row(rot[b], com[b], thighs, torso, waist, head, center, scales, out[b])
+
+
+@numba.njit(cache=True, nogil=True)
+def alphas_row(rot: np.ndarray, com: np.ndarray, thighs: np.ndarray, torso: int, waist: int,
+               head: int, center: np.ndarray, scales: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (4,) with one pose's alphas, each times its scale: the thighs' total
+    tilt from vertical, the torso against the waist and the head against the torso in
+    degrees, the CoM's (3,) m offset from the polygon's ``center`` (2,) in centimetres;
+    ``rot`` (n_parts, 3, 3) the bodies' frames. Compiled; shared by ``step_alphas`` and the
+    batched task (``sim.step_outcome``)."""
+    tilt = 0.0
+    for k in thighs:
+        tilt += np.arccos(min(max(rot[k, 2, 2], -1.0), 1.0))
+    out[0] = scales[0] * np.degrees(tilt)
+    out[1] = scales[1] * np.degrees(_relative_angle(rot[torso], rot[waist]))
+    out[2] = scales[2] * np.degrees(_relative_angle(rot[head], rot[torso]))
+    dx, dy = com[0] - center[0], com[1] - center[1]
+    out[3] = scales[3] * 100.0 * np.sqrt(dx * dx + dy * dy)
 
 
 def hit_reward(rank: np.ndarray, max_rank: int, config: RewardConfig) -> np.ndarray:
     """Return the terminal reward (...,) for a hit on a part of vulnerability ``rank``."""
-    return -config.hit_per_rank * (max_rank + 1 - np.asarray(rank, dtype=float))
+    return np.asarray(hit_cost(np.asarray(rank, dtype=float), max_rank, config.hit_per_rank))
+
+
+@numba.vectorize(["float64(float64, float64, float64)"], cache=True)
+def hit_cost(rank: float, max_rank: float, hit_per_rank: float) -> float:
+    """Return the reward of a hit on a part of vulnerability ``rank`` (a ufunc, and
+    callable from compiled code: ``hit_reward`` with the weight unpacked)."""
+    return -hit_per_rank * (max_rank + 1 - rank)

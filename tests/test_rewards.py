@@ -11,6 +11,7 @@ from sim.config import load_config
 from sim.dodge import DodgeTask
 from sim.env import DodgeEnv
 from sim.rewards import REWARD_TERMS, RewardConfig, equation1, hit_reward, step_alphas
+from sim.step_outcome import OutcomeRules, step_outcome
 from sim.twin import Twin
 
 
@@ -62,3 +63,34 @@ def test_reward_is_the_sum_of_its_terms_every_step() -> None:
                 info["reward_fall"] != 0)
             env.reset()
     assert seen_terminal
+
+
+def test_the_batched_step_prices_every_pose_as_the_reward_functions_do(rig: Twin) -> None:
+    # The task's compiled step outcome against the plain functions, on random poses, with
+    # near misses priced higher and hits on every part.
+    rewards = RewardConfig(crouch_scale=2.0, near_miss_step_scale=3.0, hit_per_rank=1.5)
+    task = DodgeTask(rig, load_config("rig"), 1)
+    rules = OutcomeRules.of(rig, task.bodies, rewards, task.reach_xy, 0.05)
+    rng = np.random.default_rng(8)
+    n, n_parts = 40, len(rig.shapes.names)
+    poses = [rig.pose(rng.uniform(rig.desc.lower, rig.desc.upper)) for _ in range(n)]
+    pose = type(poses[0])(*(np.stack([getattr(p, f) for p in poses]) for f in
+                            ("part_centers", "part_rotations", "body_rotations", "com")))
+    hit, hit_part = rng.random(n) < 0.5, rng.integers(n_parts, size=n)
+    near_miss = rng.random(n) < 0.3
+    sphere = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), np.full(n, 0.05))
+    flying = np.ones(n, dtype=bool)
+    passed, fell, terms, reward = step_outcome(
+        rules, pose, sphere, flying, rng.uniform(-0.1, 0.3, n), rng.uniform(-0.1, 0.1, n),
+        hit, np.where(hit, hit_part, -1), near_miss)
+    alphas = step_alphas(pose, task.bodies, rig.polygon, rewards)
+    price = np.where(near_miss, 3.0, 1.0)
+    for k, name in enumerate(("crouch", "torso", "neck", "com")):
+        np.testing.assert_allclose(terms[:, k], equation1(alphas[name]) * price, rtol=1e-12)
+    expected_hit = hit_reward(rig.shapes.vulnerability[hit_part], int(
+        rig.shapes.vulnerability.max()), rewards)
+    np.testing.assert_allclose(terms[:, 4], np.where(hit, expected_hit, 0.0))
+    np.testing.assert_array_equal(terms[:, 5], np.where(fell, rewards.fall, 0.0))
+    np.testing.assert_array_equal(terms[:, 6], np.where(passed, rewards.dodge, 0.0))
+    assert not (passed & hit).any() and not (fell & hit).any() and fell.any()
+    np.testing.assert_allclose(reward, terms.sum(axis=1), rtol=1e-12)
