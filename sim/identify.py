@@ -221,19 +221,46 @@ def fit(desc: Description, recording: Recording, free: Sequence[str] = PARAMETER
 
 
 def fit_all(desc: Description, recordings: Sequence[Recording],
-            free: Sequence[str] = PARAMETERS, passes: int = 2, max_iter: int = 40) -> list[Fit]:
+            free: Sequence[str] = PARAMETERS, passes: int = 2, max_iter: int = 40,
+            shared_delay: bool = True) -> list[Fit]:
     """Fit every recording, then again with the other joints at what the last pass found.
 
     A joint's fit holds the rest of the rig at assumed values; on a rig whose every servo
     differs from the twin, the first pass is biased by the others' (about 10% on kp and kv
     for kp x0.8, kv x1.6 everywhere) and the second pass removes most of it.
+
+    ``shared_delay`` (with ``delay`` free, two or more passes and recordings): the passes
+    after the first hold every joint's delay at the median of the first pass's, the rig's
+    one actuation delay, and fit the rest; the held delay's interval is the median of the
+    first pass's. A joint that carries no load (the yaws) shows only a lag behind its
+    smooth setpoint, which determines two combinations of its parameters: the slow pole,
+    about kp / c, and the total lag, delay + J / c (c = kv + the back-EMF damping, J its
+    inertia: the fast pole, at 180-200 rad/s on the yaws, is far above what the profile's
+    acceleration lets through). Fitted free, kp, kv and delay slide along that line
+    (waist yaw kp x1.47, kv x1.5, delay 11.8 ms for the truth's x1, x1, 10 ms); given the
+    delay that the loaded joints determine, the two combinations fix kp and kv. It assumes
+    one delay for every servo, as on the emulator (the profile and the motor loop are the
+    same firmware on every X-series servo); pass False for a rig whose servos differ in it.
     """
     known: dict[str, dict[str, float]] = {}
     fits: list[Fit] = []
-    for _ in range(passes if len(recordings) > 1 else 1):
-        fits = [fit(desc, r, free, known, max_iter) for r in recordings]
+    several = len(recordings) > 1
+    share = shared_delay and "delay" in free and several and passes > 1
+    held: tuple[float, float] | None = None
+    for _ in range(passes if several else 1):
+        fitted = [p for p in free if held is None or p != "delay"]
+        fits = [fit(desc, r, fitted, known, max_iter) for r in recordings]
         known = {j.joint: j.values for f in fits for j in f.joints}
-    return fits
+        if share and held is None:
+            held = (float(np.median([f.joints[0].values["delay"] for f in fits])),
+                    float(np.median([f.joints[0].intervals["delay"] for f in fits])))
+            for values in known.values():
+                values["delay"] = held[0]
+    if held is None:
+        return fits
+    return [dataclasses.replace(f, joints=tuple(
+        dataclasses.replace(j, intervals=j.intervals | {"delay": held[1]}) for j in f.joints))
+        for f in fits]
 
 
 def _intervals(residual: np.ndarray, jacobian: np.ndarray, z: float = 1.96) -> np.ndarray:

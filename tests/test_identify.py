@@ -4,7 +4,8 @@ The "rig" is emulated servos (the real SDK over the byte-level emulator) moved b
 twin with kp x0.8, kv (damping) x1.6 and a 10 ms actuation delay; the fit starts from the
 unperturbed description and must land within 10% of every perturbed value. The fast test
 perturbs the excited servo only (the rest of the rig is then as the fit assumes); the
-slow one every servo, fitted in two passes (``fit_all``).
+slow one every servo, fitted in two passes (``fit_all``), the second with the rig's one
+delay that the first found.
 """
 
 from __future__ import annotations
@@ -106,12 +107,6 @@ def test_identify_command_writes_overlay_report_and_plots(tmp_path: Path) -> Non
         f"neck_pitch/{k}" for k in ("times", "setpoints", "positions", "simulated")}
 
 
-YAWS = ("waist_yaw", "neck_yaw")
-"""Joints whose identification misses (docs/rig.md): no gravity load and a setpoint the
-profile smooths below their bandwidth, so their motion shows mostly a lag."""
-
-
-@pytest.fixture(scope="module")
 def every_servo_differs() -> list[tuple[str, str, float, float, float]]:
     """Fit a rig whose every servo differs (all nine groups, two passes); return
     (joint, parameter, fitted, 95% half width, truth) for kp, kv and delay."""
@@ -135,17 +130,8 @@ def _misses(rows: list[tuple[str, str, float, float, float]]) -> list[str]:
 
 
 @pytest.mark.slow
-def test_identification_of_a_rig_whose_every_servo_differs(
-    every_servo_differs: list[tuple[str, str, float, float, float]],
-) -> None:
-    rows = [r for r in every_servo_differs if r[0] not in YAWS]
-    assert len(rows) == 3 * 10 and not _misses(rows), _misses(rows)
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="yaw joints: lag only behind the profile (docs/rig.md)")
-def test_identification_of_the_yaw_joints(
-    every_servo_differs: list[tuple[str, str, float, float, float]],
-) -> None:
-    rows = [r for r in every_servo_differs if r[0] in YAWS]
-    assert not _misses(rows), _misses(rows)
+def test_identification_of_a_rig_whose_every_servo_differs() -> None:
+    # the yaw joints included: without load they show only a lag, recovered with the
+    # delay the loaded joints determine (sim.identify.fit_all's shared_delay)
+    rows = every_servo_differs()
+    assert len(rows) == 3 * 12 and not _misses(rows), _misses(rows)
