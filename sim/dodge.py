@@ -113,6 +113,17 @@ class DodgeTask:
         self.delay = np.zeros(n, dtype=int)
         self.target_history = np.zeros((n, bounds.action_delay_ticks + 1, twin.n_joints))
         """The last targets (n, max delay + 1, n_joints) rad, the newest at ``step_count``."""
+        self.servo_lag = np.zeros(n, dtype=int)
+        """Physics steps (n,) each simulation's motors follow their setpoints late."""
+        self.commanded: np.ndarray | None = None
+        """With a servo delay: the setpoints (n, n_joints) rad, ahead of the actuators'
+        activations, and ``lagged_ctrl``, the last tick's setpoint velocities rad/s."""
+        self.lagged_ctrl = np.zeros((n, twin.n_joints))
+        if bounds.servo_delay_ms > 0:
+            if self.variation.varies("jitter_ms"):
+                raise ValueError("servo_delay_ms with jitter_ms: the delayed setpoints "
+                                 "assume whole physics steps; perturb one of them")
+            self.commanded = np.zeros((n, twin.n_joints))
         self.jitter = np.zeros((n, self.max_steps + 1))
         """Each tick's physics time step (n, max_steps + 1) as a fraction of the nominal."""
         self.timestep = b.expand("opt.timestep") if self.variation.varies("jitter_ms") else None
@@ -162,6 +173,9 @@ class DodgeTask:
         """
         ids = np.asarray(ids, dtype=int)
         self.batch.reset(ids)
+        if self.commanded is not None:
+            self.commanded[ids] = self.act[ids]
+            self.lagged_ctrl[ids] = 0.0
         ep = self.config.episode
         chosen = []
         for k, i in enumerate(ids):
@@ -202,6 +216,11 @@ class DodgeTask:
         self.changes.apply(i, p)
         self.seen.reset(i, p, rng)
         self.delay[i] = p.action_delay_ticks
+        self.servo_lag[i] = round(p.servo_delay_ms / 1000 / self.h)
+        if self.servo_lag[i] >= self.twin.desc.n_substeps:
+            raise ValueError(f"servo_delay_ms={p.servo_delay_ms:g}: must be under the "
+                             f"{self.dt * 1000:g} ms tick; add action_delay_ticks for whole "
+                             "ticks")
         self.target_history[i] = 0.0
         if self.timestep is not None:
             self.jitter[i] = 1 + rng.uniform(-1, 1, self.max_steps + 1) * (
@@ -213,6 +232,15 @@ class DodgeTask:
         self.qpos[ids, qa:qa + 3] = self.twin.parking
         self.qpos[ids, qa + 3:qa + 7] = (1, 0, 0, 0)
         self.qvel[ids, da:da + 6] = 0
+
+    def _step_lagged(self, ctrl: np.ndarray) -> None:
+        """Advance one control step with the motors ``servo_lag`` physics steps late: the
+        first of a tick's physics steps go on with the last tick's setpoint velocities
+        (n, n_joints) rad/s, the rest take this tick's ``ctrl``."""
+        for k in range(self.twin.desc.n_substeps):
+            self.ctrl[:] = np.where((k < self.servo_lag)[:, None], self.lagged_ctrl, ctrl)
+            self.batch.step(nstep=1, stage=mujoco.mjtStage.mjSTAGE_POS)
+        self.lagged_ctrl = ctrl
 
     def _flying(self) -> np.ndarray:
         """Return (n,) bool: the sphere is in the air (launched, not yet past)."""
@@ -272,9 +300,14 @@ class DodgeTask:
         if self.timestep is not None:
             tick = np.minimum(self.step_count, self.max_steps)
             self.timestep[:] = self.h * self.jitter[np.arange(n), tick]
+        start = self.act if self.commanded is None else self.commanded
         setpoint, self.setpoint_vel = twin.actions.step_setpoints(
-            self.act, self.setpoint_vel, targets, self.dt)
-        self.ctrl[:] = (setpoint - self.act) / self.dt
+            start, self.setpoint_vel, targets, self.dt)
+        ctrl = (setpoint - start) / self.dt
+        if self.commanded is None:
+            self.ctrl[:] = ctrl
+        else:
+            self.commanded = setpoint
 
         launch = self.step_count == self.launch_step
         self.launched |= launch
@@ -294,7 +327,10 @@ class DodgeTask:
         start_pos = self.qpos[:, qa:qa + 3].copy()
         start_vel = self._sphere_velocity()
 
-        self.batch.step(nstep=twin.desc.n_substeps, stage=mujoco.mjtStage.mjSTAGE_POS)
+        if self.commanded is None:
+            self.batch.step(nstep=twin.desc.n_substeps, stage=mujoco.mjtStage.mjSTAGE_POS)
+        else:
+            self._step_lagged(ctrl)
         if self.seen.active:
             self.seen.push(self.qpos[:, qa:qa + 3], self._sphere_velocity(), flying)
         obs, pose, gaps = self._observe()

@@ -19,6 +19,9 @@ kp_scale            1     the servos' position gain
 mass_scale          1     every body part's mass
 armature_scale      1     the joints' reflected rotor inertia
 action_delay_ticks  tick  the policy's targets reach the servos this many ticks late
+servo_delay_ms      ms    the motors follow their servos' setpoints this late, under a
+                          tick, in whole physics steps of the twin (10 ms on the rig's):
+                          what ``hil identify`` fits as ``delay`` (no randomised range)
 jitter_ms           ms    each control tick lasts the period +- up to this much
 ==================  ====  ==========================================================
 
@@ -54,6 +57,7 @@ class Perturbation:
     mass_scale: float = 1.0
     armature_scale: float = 1.0
     action_delay_ticks: int = 0
+    servo_delay_ms: float = 0.0
     jitter_ms: float = 0.0
 
     def __post_init__(self) -> None:

@@ -117,6 +117,26 @@ def test_an_action_delay_moves_the_joints_that_many_ticks_later(rig: Twin) -> No
     assert abs(late[first + 2, 0, waist_yaw]) > 1e-3
 
 
+def test_a_servo_delay_moves_the_motors_one_physics_step_later(rig: Twin) -> None:
+    def activations(variation: Perturbation | None) -> np.ndarray:
+        task = DodgeTask(rig, load_config("rig"), 1, variation=variation)
+        task.seed([0])
+        task.reset(np.arange(1), [task.sampler.named("head", "front")])
+        acts = [task.act[0, rig.actuators].copy()]
+        for _ in range(12):
+            task.step(np.full((1, 7), 1.0))
+            acts.append(task.act[0, rig.actuators].copy())
+        return np.array(acts)
+
+    clean, late = activations(None), activations(Perturbation(servo_delay_ms=10))
+    assert np.abs(clean[-1] - clean[0]).max() > 0.05
+    # 10 ms is one of the tick's two physics steps: each tick ends where the clean setpoint
+    # ramp stood half a tick earlier
+    np.testing.assert_allclose(late[1:], 0.5 * (clean[:-1] + clean[1:]), atol=1e-12)
+    with pytest.raises(ValueError, match="under the 20 ms tick"):
+        activations(Perturbation(servo_delay_ms=20))
+
+
 def test_randomised_episodes_replay_by_seed_and_jitter_changes_the_ticks(rig: Twin) -> None:
     spread = Randomization(latency_ms=(0, 80), tracker_hz=(30, 120), tracker_noise_mm=(0, 20),
                            dropout=(0, 0.1), damping_scale=(0.7, 2.0), kp_scale=(0.7, 1.3),
