@@ -4,8 +4,9 @@ The "rig" is emulated servos (the real SDK over the byte-level emulator) moved b
 twin with kp x0.8, kv (damping) x1.6 and a 10 ms actuation delay; the fit starts from the
 unperturbed description and must land within 10% of every perturbed value. The fast test
 perturbs the excited servo only (the rest of the rig is then as the fit assumes); the
-slow one every servo, fitted in two passes (``fit_all``), the second with the rig's one
-delay that the first found.
+slow ones every servo, fitted in two passes (``fit_all``), the second with the rig's one
+delay that the first found; on the twin so identified, the shipped rig policy must dodge
+within 2 points as often as on the true rig (the issue's target).
 """
 
 from __future__ import annotations
@@ -20,7 +21,15 @@ from hil.backend import guarded
 from hil.cli import main
 from hil.identify import Perturbation, capture, excitation_groups, group_named, sim_rig
 from hil.safety import SafetyConfig, SafetyLimits
-from sim.identify import Recording, excitation, fit, fit_all, simulate
+from sim.config import load_config
+from sim.evaluate import run_throws, summarize
+from sim.evaluation_run import EvalRequest, throw_sets
+from sim.identify import Fit, Recording, excitation, fit, fit_all, simulate, with_servo
+from sim.perturbation import Perturbation as SimPerturbation
+from sim.policy import load_policy
+from sim.resources import shipped
+from sim.throws import ThrowSampler
+from sim.twin import Twin
 from tests.dynamixel_fixtures import rig_firmware
 
 PERTURBED = Perturbation(kp=0.8, kv=1.6, delay_s=0.010)
@@ -107,31 +116,51 @@ def test_identify_command_writes_overlay_report_and_plots(tmp_path: Path) -> Non
         f"neck_pitch/{k}" for k in ("times", "setpoints", "positions", "simulated")}
 
 
-def every_servo_differs() -> list[tuple[str, str, float, float, float]]:
-    """Fit a rig whose every servo differs (all nine groups, two passes); return
-    (joint, parameter, fitted, 95% half width, truth) for kp, kv and delay."""
+@pytest.fixture(scope="module")
+def every_servo_differs() -> list[Fit]:
+    """Fit kp, kv and delay of a rig whose every servo differs (all nine groups, two
+    passes)."""
     desc = rig_firmware().description
     joints = [desc.joint_names[g[0]] for g in excitation_groups(desc)]
-    free = ("kp", "kv", "delay")
-    rows = []
-    for result in fit_all(desc, capture_groups(joints, 4.0, 6.0, PERTURBED), free):
-        for joint in result.joints:
-            nominal = desc.joint(joint.joint)
-            truth = {"kp": nominal.kp * PERTURBED.kp, "kv": nominal.kv * PERTURBED.kv,
-                     "delay": PERTURBED.delay_s}
-            rows += [(joint.joint, p, joint.values[p], joint.intervals[p], truth[p])
-                     for p in free]
-    return rows
-
-
-def _misses(rows: list[tuple[str, str, float, float, float]]) -> list[str]:
-    return [f"{j} {p} {v:.4g} ± {h:.2g} for {t:.4g}" for j, p, v, h, t in rows
-            if abs(v - t) > 0.1 * t]
+    return fit_all(desc, capture_groups(joints, 4.0, 6.0, PERTURBED), ("kp", "kv", "delay"))
 
 
 @pytest.mark.slow
-def test_identification_of_a_rig_whose_every_servo_differs() -> None:
+def test_identification_of_a_rig_whose_every_servo_differs(
+    every_servo_differs: list[Fit],
+) -> None:
     # the yaw joints included: without load they show only a lag, recovered with the
     # delay the loaded joints determine (sim.identify.fit_all's shared_delay)
-    rows = every_servo_differs()
-    assert len(rows) == 3 * 12 and not _misses(rows), _misses(rows)
+    desc = rig_firmware().description
+    misses = []
+    for joint in (j for f in every_servo_differs for j in f.joints):
+        nominal = desc.joint(joint.joint)
+        truth = {"kp": nominal.kp * PERTURBED.kp, "kv": nominal.kv * PERTURBED.kv,
+                 "delay": PERTURBED.delay_s}
+        misses += [f"{joint.joint} {p} {joint.values[p]:.4g} ± {joint.intervals[p]:.2g} for "
+                   f"{t:.4g}" for p, t in truth.items() if abs(joint.values[p] - t) > 0.1 * t]
+    assert sum(len(f.joints) for f in every_servo_differs) == 12 and not misses, misses
+
+
+@pytest.mark.slow
+def test_the_policy_dodges_on_the_identified_twin_as_on_the_true_rig(
+    every_servo_differs: list[Fit],
+) -> None:
+    # the issue's target: within 2 points of dodge rate (tools/check_identified_twin.py)
+    desc = rig_firmware().description
+    fitted = with_servo(desc, {j.joint: j.values for f in every_servo_differs
+                               for j in f.joints})
+    delay_ms = 1e3 * every_servo_differs[0].joints[0].values["delay"]
+    config = load_config(desc.name)
+    twin = Twin(desc)
+    still = twin.still_pose
+    sampler = ThrowSampler(config.throws, twin.shapes, (still.part_centers, still.part_rotations))
+    (throws,) = throw_sets(EvalRequest(desc.name, (), scenarios=False, random=300, seed=7),
+                           sampler, ()).values()
+    policy = load_policy(shipped("hil", "policies", "rig.onnx"), desc)
+    rates = [summarize(run_throws(Twin(rig), config, policy, throws,
+                                  perturbation=SimPerturbation(servo_delay_ms=ms)),
+                       twin)["dodge_rate"]
+             for rig, ms in ((PERTURBED.apply(desc), 1e3 * PERTURBED.delay_s),
+                             (fitted, delay_ms))]
+    assert abs(rates[1] - rates[0]) <= 0.02, rates
