@@ -237,10 +237,11 @@ def fit_all(desc: Description, recordings: Sequence[Recording],
     about kp / c, and the total lag, delay + J / c (c = kv + the back-EMF damping, J its
     inertia: the fast pole, at 180-200 rad/s on the yaws, is far above what the profile's
     acceleration lets through). Fitted free, kp, kv and delay slide along that line
-    (waist yaw kp x1.47, kv x1.5, delay 11.8 ms for the truth's x1, x1, 10 ms); given the
-    delay that the loaded joints determine, the two combinations fix kp and kv. It assumes
-    one delay for every servo, as on the emulator (the profile and the motor loop are the
-    same firmware on every X-series servo); pass False for a rig whose servos differ in it.
+    (waist yaw: kp x1.47 and kv x1.5 of the truth, delay 11.8 ms for 10); given the delay
+    that the loaded joints determine, the two combinations fix kp and kv. It assumes one
+    delay for every servo, as on the emulator (and, presumably, behind one firmware's
+    profile on every X-series servo); pass False (``hil identify --delay-per-joint``) for
+    a rig whose servos differ in it.
     """
     known: dict[str, dict[str, float]] = {}
     fits: list[Fit] = []

@@ -96,6 +96,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("--free", default=",".join(DEFAULT_FREE),
                    help=f"parameters to fit, of {','.join(PARAMETERS)} "
                    f"(default {','.join(DEFAULT_FREE)})")
+    p.add_argument("--delay-per-joint", action="store_true",
+                   help="fit each joint's delay (default: one delay for the rig, the median "
+                   "of the first pass's; docs/rig.md)")
     p.add_argument("--steps-s", type=positive_float, default=4.0,
                    help="s of steps per joint (4)")
     p.add_argument("--chirp-s", type=positive_float, default=6.0,
@@ -324,7 +327,7 @@ def _identify(args: argparse.Namespace) -> int:
     except (DynamixelError, StartPoseError) as exc:
         raise CommandError(f"{exc}; if the rig is not calibrated, run `hil calibrate`") from exc
     print(f"fitting {', '.join(free)} ({len(recordings)} recordings, two passes)", flush=True)
-    fits = fit_all(desc, recordings, free)
+    fits = fit_all(desc, recordings, free, shared_delay=not args.delay_per_joint)
     for joint in (j for f in fits for j in f.joints):
         values = ", ".join(f"{p} {joint.values[p]:.4g} ± {joint.intervals[p]:.2g}" for p in free)
         print(f"{joint.joint}: {values}; rms {math.degrees(joint.rms_rad):.3f} deg")
