@@ -8,7 +8,7 @@ The "true rig" is the twin with every servo made different as in ``tests/test_id
 (kp x0.8, kv x1.6, a 10 ms actuation delay). Unless ``--overlay`` gives the result of an
 earlier run, the script first identifies it: ``hil identify --backend sim --perturb
 kp=0.8,kv=1.6,delay_ms=10 --free kp,kv,delay`` (emulated servos moved by that twin; about
-2 minutes on 2 cores), writing its report to ``--out``. It then runs the shipped rig policy
+2.5 minutes on 2 cores), writing its report to ``--out``. It then runs the shipped rig policy
 on the same throws as ``hil eval --random N --seed S`` three times: on the true rig, on the
 identified twin (the description with the fitted kp and kv of each joint, and the fitted
 delay as ``servo_delay_ms``, both delays in whole 10 ms physics steps of the twin) and on
