@@ -36,6 +36,8 @@ NAMED_MARGIN_M = 0.005
 """The same for named throws, which aim into narrow windows (the abdomen from the front)."""
 CANDIDATES_PER_THROW = 2
 """Candidates drawn per throw still wanted, per round of checks."""
+CHECK_CHUNK = 2048
+"""Candidates checked in one batch (its arrays are (m, 64 path points, n_parts))."""
 REDRAW_KIND_ROUNDS = 10
 """Rounds after which a throw still wanted draws its kind anew."""
 _PATH_POINTS = 64
@@ -343,7 +345,18 @@ class ThrowSampler:
     def _check(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray, aim: np.ndarray,
                miss: np.ndarray) -> np.ndarray:
         """Return (m,) per candidate: the part an aimed throw hits first, -1 for a good near
-        miss, -2 for a candidate to redraw (see ``sample_many``)."""
+        miss, -2 for a candidate to redraw (see ``sample_many``).
+
+        Checked ``CHECK_CHUNK`` candidates at a time (each on its own), so that refilling
+        many simulations' queues at once needs bounded memory: 256 simulations' throws in
+        one batch peaked at 260 MB more.
+        """
+        return np.concatenate([self._check_chunk(*(x[k:k + CHECK_CHUNK] for x in (
+            pos, vel, radius, aim, miss))) for k in range(0, max(len(pos), 1), CHECK_CHUNK)])
+
+    def _check_chunk(self, pos: np.ndarray, vel: np.ndarray, radius: np.ndarray,
+                     aim: np.ndarray, miss: np.ndarray) -> np.ndarray:
+        """Return ``_check`` of candidates few enough to check in one batch."""
         cfg = self.config
         speed = np.linalg.norm(vel, axis=1)
         ok = (speed >= cfg.speed_m_s[0]) & (speed <= cfg.speed_m_s[1])

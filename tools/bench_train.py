@@ -2,6 +2,7 @@
 
     python tools/bench_train.py [--description rig] [--steps 200000] [--repeats 3]
                                 [--json OUT.json]
+    python tools/bench_train.py --threads [--steps 50000] [--json OUT.json]
 
 Trains the same PPO (the shipped training config, with its randomisation) for ``--steps``
 steps over ``DodgeVecEnv`` (one ``mujoco.batch`` for all simulations) and a quarter as
@@ -13,16 +14,25 @@ faster twin could reach; and what one minibatch of the updates costs in the netw
 (forward pass, and forward, backward and Adam step), against SB3's whole update per
 minibatch. ``--json`` writes ``ppo_steps_per_s``, ``sb3_dummy_steps_per_s``,
 ``ppo_over_sb3_dummy`` and the runs. Figures and the machine are in docs/training.md.
+
+``--threads`` measures instead the batched PPO with 1 and 2 PyTorch threads for the
+updates and 1 and 2 MuJoCo threads for the physics, each on a quiet machine and beside a
+CPU-bound process it starts (a lab PC's other job), interleaved; ``--json`` then writes
+``thread_matrix`` (one row per cell) and, per condition, the fastest cell.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import itertools
 import json
 import math
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -115,14 +125,60 @@ DUMMY_ENVS = 14
 """Single envs in SB3's DummyVecEnv: the paper's 14 scenes."""
 
 
+THREADS = (1, 2)
+"""The thread counts ``--threads`` tries for PyTorch's updates and for MuJoCo's physics."""
+
+
+def thread_matrix(description: str, config: TrainConfig, steps: int) -> list[dict[str, Any]]:
+    """Return, for each condition (quiet, and beside a CPU-bound process) and each pair of
+    PyTorch update threads and MuJoCo threads, PPO's steps/s and its seconds in rollouts
+    and in updates (``rate``); the cells run interleaved, each condition in turn."""
+    cells = []
+    for busy, (torch_threads, nthread) in itertools.product(
+            (False, True), itertools.product(THREADS, THREADS)):
+        cell_config = dataclasses.replace(config, torch_threads=torch_threads, nthread=nthread)
+        burner = (subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                  if busy else None)
+        try:
+            env = DodgeVecEnv(config.n_envs, description, nthread=nthread,
+                              variation=config.randomization)
+            steps_per_s, rollouts, updates, _ = rate(env, cell_config, steps)
+        finally:
+            if burner is not None:
+                burner.kill()
+                burner.wait()
+        cells.append({"beside_cpu_bound": busy, "torch_threads": torch_threads,
+                      "mujoco_threads": nthread, "ppo_steps_per_s": steps_per_s,
+                      "rollouts_s": rollouts, "updates_s": updates,
+                      "load_average": os.getloadavg()[0]})
+        print(f"{'beside a CPU-bound process' if busy else 'quiet':>26}: torch {torch_threads}, "
+              f"mujoco {nthread}: {steps_per_s:>7,.0f} steps/s ({rollouts:.1f} s rollouts, "
+              f"{updates:.1f} s updates), load {cells[-1]['load_average']:.2f}")
+    return cells
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--description", default="rig")
     parser.add_argument("--steps", type=int, default=200_000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", action="store_true",
+                        help="the thread matrix, quiet and beside a CPU-bound process")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     config = TrainConfig.load(args.description)
+    if args.threads:
+        cells = thread_matrix(args.description, config, args.steps)
+        best = {("beside_cpu_bound" if busy else "quiet"): max(
+            (c for c in cells if c["beside_cpu_bound"] == busy),
+            key=lambda c: c["ppo_steps_per_s"]) for busy in (False, True)}
+        for name, cell in best.items():
+            print(f"fastest {name}: torch {cell['torch_threads']}, mujoco "
+                  f"{cell['mujoco_threads']}, {cell['ppo_steps_per_s']:,.0f} steps/s")
+        if args.json:
+            args.json.write_text(json.dumps({"thread_matrix": cells, "fastest": best},
+                                            indent=2) + "\n")
+        return
     torch.set_num_threads(config.torch_threads)
     load_before = os.getloadavg()[0]
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
