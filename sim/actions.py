@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -76,6 +77,13 @@ class ActionMap:
     def n_joints(self) -> int:
         return len(self.lower)
 
+    @cached_property
+    def is_crouch(self) -> np.ndarray:
+        """Return (n,) bool: the joints the crouch moves."""
+        mask = np.zeros(self.n_joints, dtype=np.bool_)
+        mask[self.crouch_index] = True
+        return mask
+
     def targets(self, action: np.ndarray) -> np.ndarray:
         """Return joint targets (..., n_joints) rad for actions (..., 7), clipped to [-1, 1]
         (NaN: 0)."""
@@ -110,11 +118,9 @@ class ActionMap:
         lead = np.broadcast_shapes(setpoint.shape, velocity.shape, target.shape)[:-1]
         n = self.n_joints
         moved, new_velocity = np.empty((math.prod(lead), n)), np.empty((math.prod(lead), n))
-        crouch = np.zeros(n, dtype=np.bool_)
-        crouch[self.crouch_index] = True
         _step_setpoints(rows(setpoint, lead, 1), rows(velocity, lead, 1),
                         rows(target, lead, 1), dt, self.max_speed, self.max_acceleration,
-                        crouch, self.lower, self.upper, moved, new_velocity)
+                        self.is_crouch, self.lower, self.upper, moved, new_velocity)
         return moved.reshape(*lead, n), new_velocity.reshape(*lead, n)
 
 

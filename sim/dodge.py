@@ -343,13 +343,14 @@ class DodgeTask:
         # pose blended from the step's start to its end (just the start's where the sphere
         # already pushed the body in this step); only where the sphere was close enough at
         # the start of the step to touch anything by its end.
-        reach = np.linalg.norm(start_vel, axis=1) * self.dt + BODY_MOTION_BOUND_M
-        near = np.nonzero(flying & ((self.last_gap < reach) | launch))[0]
+        speed = np.linalg.norm(start_vel, axis=1)
+        near = np.nonzero(flying & ((self.last_gap < speed * self.dt + BODY_MOTION_BOUND_M)
+                                    | launch))[0]
         hit = np.zeros(n, dtype=bool)
         hit_part = np.full(n, -1)
         if len(near):
             # Path samples at the fastest of these spheres (its speed can grow by g dt).
-            top_speed = float(np.linalg.norm(start_vel[near], axis=1).max()) + 9.81 * self.dt
+            top_speed = float(speed[near].max()) + 9.81 * self.dt
             n_path = path_samples(top_speed, self.dt, PATH_SPACING_M)
             hit[near], hit_part[near], path_gap = swept_contact(
                 start_pos[near], start_vel[near], self.dt, n_path,
