@@ -8,8 +8,9 @@ batch's bare physics (no task code: the ceiling), the batched vector env over th
 number of simulations, and SB3's stock ``DummyVecEnv`` of as many gymnasium envs (at most
 16: it is slow), and prints the medians with the load average before and after (the
 machine is shared: a loaded run misleads). ``--json`` writes ``physics_steps_per_s``,
-``env_steps_per_s``, ``env_over_physics``, ``sb3_dummy_steps_per_s`` and the runs. Figures
-and the machine are recorded in docs/training.md.
+``env_steps_per_s``, ``env_over_physics``, ``sb3_dummy_steps_per_s``,
+``task_cpu_us_per_step`` (the env's CPU time outside MuJoCo's step, per simulation step)
+and the runs. Figures and the machine are recorded in docs/training.md.
 """
 
 from __future__ import annotations
@@ -40,6 +41,31 @@ def timed(step: object, n: int, seconds: float) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def task_cpu_us(env: DodgeVecEnv, rng: np.random.Generator, steps: int) -> float:
+    """Return the process CPU time (µs) per simulation step that ``env`` spends outside
+    MuJoCo's step: the task's own cost, which a loaded machine inflates far less than it
+    does wall time. (With one MuJoCo thread: a second one's wait after each step would be
+    counted too.)"""
+    env.reset()
+    batch, physics = env.task.batch, [0.0]
+    step = batch.step
+
+    def timed_step(*args: object, **kwargs: object) -> None:
+        t = time.process_time()
+        step(*args, **kwargs)
+        physics[0] += time.process_time() - t
+
+    batch.step = timed_step
+    try:
+        t0 = time.process_time()
+        for _ in range(steps):
+            env.step(rng.uniform(-1, 1, (env.num_envs, 7)))
+        total = time.process_time() - t0
+    finally:
+        batch.step = step
+    return 1e6 * (total - physics[0]) / (steps * env.num_envs)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--description", default="rig")
@@ -65,6 +91,9 @@ def main() -> None:
                                  args.seconds))
         runs["sb3_dummy"].append(timed(lambda: dummy.step(rng.uniform(-1, 1, (k, 7))), k,
                                        args.seconds / 2))
+    # As many steps again as one of the env's timed runs took.
+    task_us = task_cpu_us(DodgeVecEnv(n, args.description, nthread=1), rng,
+                          max(1, round(args.seconds * runs["env"][-1] / n)))
     load_after = os.getloadavg()[0]
     med = {name: statistics.median(v) for name, v in runs.items()}
     print(f"machine: {platform.machine()}, {os.cpu_count()} CPUs, Python "
@@ -76,11 +105,14 @@ def main() -> None:
         spread = ", ".join(f"{v:,.0f}" for v in runs[name])
         print(f"{label:>28}: {med[name]:>9,.0f} steps/s (runs {spread})")
     print(f"{'env / physics':>28}: {med['env'] / med['physics']:.0%}")
+    print(f"{'task CPU outside the physics':>28}: {task_us:.1f} µs per simulation step "
+          "(one MuJoCo thread)")
     if args.json:
         args.json.write_text(json.dumps({
             "physics_steps_per_s": med["physics"], "env_steps_per_s": med["env"],
             "env_over_physics": med["env"] / med["physics"],
-            "sb3_dummy_steps_per_s": med["sb3_dummy"], "envs": n, "threads": args.threads,
+            "sb3_dummy_steps_per_s": med["sb3_dummy"], "task_cpu_us_per_step": task_us,
+            "envs": n, "threads": args.threads,
             "runs": runs, "load_average": [load_before, load_after],
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs"}, indent=2) + "\n")
 
