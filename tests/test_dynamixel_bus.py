@@ -139,6 +139,7 @@ def test_non_finite_or_misshapen_goals_send_nothing() -> None:
 
 def test_dropped_replies_time_out_after_counted_retries() -> None:
     bus, chain, _ = emulated_bus()
+    bus.patience_s = None  # as once started (connect is patient: nothing moves yet)
     chain.inject(Fault(FaultKind.DROP_REPLY, 3, count=None))
     with pytest.raises(
         CommTimeoutError,

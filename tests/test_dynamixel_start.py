@@ -8,11 +8,12 @@ from pathlib import Path
 import pytest
 
 from hil.backends.dynamixel import DynamixelBackend
-from hil.dynamixel.bus import DynamixelBus
+from hil.dynamixel.bus import START_PATIENCE_S, DynamixelBus
 from hil.dynamixel.control_table import Reg
-from hil.dynamixel.errors import VerifyError
+from hil.dynamixel.errors import CommTimeoutError, VerifyError
 from hil.dynamixel.latency import latency_timer_ms, latency_warning
 from hil.emulator.chain import EmulatedChain, Wire
+from hil.emulator.faults import Fault, FaultKind
 from hil.emulator.protocol import Instruction, encode
 from hil.emulator.serial_port import EmulatedPortHandler
 from tests.dynamixel_fixtures import ManualClock, rig_firmware
@@ -134,3 +135,20 @@ def test_the_latency_timer_is_read_from_sysfs_and_warned_about_above_1_ms(
     timer.write_text("1\n")
     assert latency_warning(str(by_id), devices) is None
     assert latency_timer_ms("/dev/pts/7", devices) is None  # a pty: no timer to check
+
+
+def test_a_start_waits_out_a_stalled_moment_and_a_started_run_does_not() -> None:
+    # Five replies in a row lost (a host or an emulator process starved for ~100 ms) used
+    # to refuse the start after three tries; while starting nothing moves, so the bus
+    # retries for START_PATIENCE_S. Once started, the same silence is a fault again.
+    chain = _chain(0.0)
+    backend = DynamixelBackend(rig_firmware(), EmulatedPortHandler(chain),
+                               scan_for_unexpected=False)
+    chain.inject(Fault(FaultKind.DROP_REPLY, 3, count=5))
+    backend.connect()
+    backend.enable()
+    assert backend.bus.stats.retries >= 5 and backend.bus.patience_s is None
+    assert START_PATIENCE_S >= 0.25
+    chain.inject(Fault(FaultKind.DROP_REPLY, 3, count=None))
+    with pytest.raises(CommTimeoutError, match="after 3 tries"):
+        backend.bus.read_state()  # the retries of the bus file, no patience

@@ -83,6 +83,11 @@ STATUS_BYTES = 11
 FAST_HEADER_BYTES = 8
 SDK_SLACK_MS = 2.0
 """The SDK's slack over twice the latency timer in its packet timeout, ms."""
+START_PATIENCE_S = 0.5
+"""How long a transfer is retried while starting (from ``connect`` until the Bus Watchdog
+is armed), s: nothing moves then, so a host or an emulator process starved for a moment
+(three 18 ms timeouts in a row refused starts at load 7-8 on 2 cores) delays the start
+instead of refusing it."""
 HOST_JITTER_MS = 10.0
 """More waiting for the host's own scheduling, ms: with the SDK's slack alone, healthy
 runs over the emulator's pty at load 1.3-1.5 on 2 cores timed out three reads in a row in
@@ -197,6 +202,9 @@ class DynamixelBus:
         self.stats = BusStats()
         self.fast_sync_read = config.bus.fast_sync_read
         self.latency_ms = float(LATENCY_TIMER)
+        self.patience_s: float | None = None
+        """While starting ``START_PATIENCE_S``: transfers without a ``persist_s`` of their
+        own are retried for that long (``_retry``); None once the Bus Watchdog is armed."""
         self._sleep = sleep
         self._clock = clock
         self._ids = np.array(config.ids)
@@ -236,6 +244,7 @@ class DynamixelBus:
         tripped Bus Watchdog (writes 0), which moves nothing.
         """
         open_port(self.port, self.config.bus.baud_rate)
+        self.patience_s = START_PATIENCE_S
         self.stats = BusStats()
         self._include(np.zeros(len(self._ids), dtype=bool))
         self._ping_latencies_ms = []
@@ -243,7 +252,9 @@ class DynamixelBus:
         problems: list[str] = []
         for servo in self.config.servos:
             try:
-                info = self._ping(servo.id)
+                # Patient once one servo answered (the bus works): a wrong baud rate is
+                # still named within a few tries a servo.
+                info = self._ping(servo.id, persist_s=None if infos else 0.0)
             except (CommTimeoutError, CorruptPacketError):
                 problems.append(
                     f"servo {servo.joint!r} (id {servo.id}): missing (no answer to ping at "
@@ -347,6 +358,7 @@ class DynamixelBus:
                 self.write_register(servo, Reg.BUS_WATCHDOG, 0)  # clears a tripped one
                 self.write_register(servo, Reg.TORQUE_ENABLE, 1)
             self.arm_watchdog()
+            self.patience_s = None  # started: from now on a silence is a fault
         else:
             for servo in self.config.servos:
                 self.write_register(servo, Reg.TORQUE_ENABLE, 0)
@@ -654,8 +666,9 @@ class DynamixelBus:
             )
         self._retry(f"sync write {reg.name.value}", None, lambda: _Attempt(group.txPacket()))
 
-    def _ping(self, servo_id: int) -> ServoInfo:
-        """Ping ``servo_id`` and read its firmware version; note how late the reply was."""
+    def _ping(self, servo_id: int, persist_s: float | None = None) -> ServoInfo:
+        """Ping ``servo_id`` and read its firmware version; note how late the reply was
+        (``persist_s``: see ``_retry``)."""
         def attempt() -> _Attempt:
             start = time.perf_counter()
             model, result, error = self.packet.ping(self.port, servo_id)
@@ -667,7 +680,7 @@ class DynamixelBus:
                         - self.config.bus.return_delay_time_us / 1000))
             return _Attempt(result, error & ~ALERT_BIT, value=model, servo_id=servo_id)
 
-        model_number = self._retry("ping", servo_id, attempt)
+        model_number = self._retry("ping", servo_id, attempt, persist_s)
         model = MODELS_BY_NUMBER.get(model_number)
         version = self._read(servo_id, model.register(Reg.FIRMWARE_VERSION)) if model else 0
         return ServoInfo(servo_id, model_number, version)
@@ -682,9 +695,11 @@ class DynamixelBus:
         ``persist_s`` of the first one's start. A state read's tries take ~15 ms with a
         1 ms latency timer, so a persistent fault is raised within a 50 ms ``persist_s``;
         with a 16 ms timer a try takes ~75 ms and the retries are kept: one reply held up
-        by the host (a loaded CPU) is not a fault.
+        by the host (a loaded CPU) is not a fault. Without a ``persist_s`` of its own a
+        transfer persists for ``patience_s`` (while starting).
         """
         tries = 1 + self.config.bus.retries
+        persist_s = self.patience_s if persist_s is None else persist_s
         start = self._clock()
         shortest = float("inf")
         number = 0
