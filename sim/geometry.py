@@ -154,7 +154,8 @@ def swept_contact(position: np.ndarray, velocity: np.ndarray, duration: float, n
     """Return where spheres first touch a moving body along their paths through one step.
 
     Each sphere flies freely from ``position`` at ``velocity`` (m, 3) m, m/s for
-    ``duration`` s, sampled at ``n_points`` points (``ballistic_points``); the body's parts
+    ``duration`` s, sampled at ``n_points`` points at times ``duration * (j + 1) /
+    n_points`` (the start is the previous step's end); the body's parts
     are posed at ``start`` and ``end`` (centers (m, n, 3) m, rotations (m, n, 3, 3)) and a
     point at time fraction f is measured against the distances blended (1 - f) at the start
     and f at the end where ``moving`` (m,) bool, the start's alone elsewhere. ``radius``
@@ -202,16 +203,6 @@ def _swept_contact(position: np.ndarray, velocity: np.ndarray, duration: float,
             if deepest < 0 and not hit[i]:
                 hit[i], part[i] = True, deepest_part
         min_gap[i] = lowest
-
-
-def ballistic_points(position: np.ndarray, velocity: np.ndarray, duration: float,
-                     n_points: int) -> np.ndarray:
-    """Return (..., n_points, 3) m: the free-flight path from ``position`` over ``duration``.
-
-    ``position``, ``velocity`` (..., 3) m, m/s. The points sit at times
-    ``duration * (i + 1) / n_points``, i = 0..n_points-1 (the start is the previous end).
-    """
-    return ballistic_at(position, velocity, duration * np.arange(1, n_points + 1) / n_points)
 
 
 def ballistic_at(position: np.ndarray, velocity: np.ndarray, t: np.ndarray) -> np.ndarray:

@@ -134,13 +134,9 @@ def alphas_row(rot: np.ndarray, com: np.ndarray, thighs: np.ndarray, torso: int,
     out[3] = scales[3] * 100.0 * np.sqrt(dx * dx + dy * dy)
 
 
-def hit_reward(rank: np.ndarray, max_rank: int, config: RewardConfig) -> np.ndarray:
-    """Return the terminal reward (...,) for a hit on a part of vulnerability ``rank``."""
-    return np.asarray(hit_cost(np.asarray(rank, dtype=float), max_rank, config.hit_per_rank))
-
-
 @numba.vectorize(["float64(float64, float64, float64)"], cache=True)
 def hit_cost(rank: float, max_rank: float, hit_per_rank: float) -> float:
-    """Return the reward of a hit on a part of vulnerability ``rank`` (a ufunc, and
-    callable from compiled code: ``hit_reward`` with the weight unpacked)."""
+    """Return the terminal reward of a hit on a part of vulnerability ``rank`` (the head,
+    rank 1, costs most), ``hit_per_rank`` per rank below ``max_rank + 1``; a numpy ufunc,
+    and callable from compiled code."""
     return -hit_per_rank * (max_rank + 1 - rank)

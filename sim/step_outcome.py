@@ -4,7 +4,8 @@
 sphere is past the body and whether each body fell, and prices the step (the paper's
 rewards, ``sim.rewards``). As numpy that was forty calls on small arrays per step; here
 one loop per simulation does it, with the rewards' own compiled pieces (``alphas_row``,
-``equation1``, ``hit_cost``), so the terms are those of ``step_rewards`` and ``hit_reward``.
+``equation1``, ``hit_cost``), so the terms are those of ``step_alphas``, ``equation1`` and
+``hit_cost`` called on their own.
 """
 
 from __future__ import annotations

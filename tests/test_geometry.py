@@ -11,7 +11,7 @@ from sim.geometry import (
     SPHERE,
     PartShapes,
     SupportPolygon,
-    ballistic_points,
+    ballistic_at,
     part_distances,
     path_samples,
     swept_contact,
@@ -109,7 +109,7 @@ def test_swept_contact_matches_the_path_checked_point_by_point(rig) -> None:
     n_path = path_samples(25.0 + 9.81 * dt, dt, 0.01)
     hit, part, min_gap = swept_contact(position, velocity, dt, n_path, poses[0], poses[1],
                                        moving, radius, shapes)
-    points = ballistic_points(position, velocity, dt, n_path)
+    points = ballistic_at(position, velocity, dt * np.arange(1, n_path + 1) / n_path)
     d0 = part_distances(points, *poses[0], shapes)
     d1 = part_distances(points, *poses[1], shapes)
     f = (np.arange(1, n_path + 1) / n_path)[None, :, None] * moving[:, None, None]

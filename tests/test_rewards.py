@@ -10,7 +10,7 @@ import pytest
 from sim.config import load_config
 from sim.dodge import DodgeTask
 from sim.env import DodgeEnv
-from sim.rewards import REWARD_TERMS, RewardConfig, equation1, hit_reward, step_alphas
+from sim.rewards import REWARD_TERMS, RewardConfig, equation1, hit_cost, step_alphas
 from sim.step_outcome import OutcomeRules, step_outcome
 from sim.twin import Twin
 
@@ -47,7 +47,8 @@ def test_hand_computed_alphas(rig: Twin) -> None:
 
 
 def test_hit_penalty_follows_vulnerability() -> None:
-    np.testing.assert_allclose(hit_reward(np.array([1, 3, 5]), 5, RewardConfig()), [-5, -3, -1])
+    np.testing.assert_allclose(hit_cost(np.array([1, 3, 5]), 5, RewardConfig().hit_per_rank),
+                               [-5, -3, -1])
 
 
 def test_reward_is_the_sum_of_its_terms_every_step() -> None:
@@ -87,8 +88,8 @@ def test_the_batched_step_prices_every_pose_as_the_reward_functions_do(rig: Twin
     price = np.where(near_miss, 3.0, 1.0)
     for k, name in enumerate(("crouch", "torso", "neck", "com")):
         np.testing.assert_allclose(terms[:, k], equation1(alphas[name]) * price, rtol=1e-12)
-    expected_hit = hit_reward(rig.shapes.vulnerability[hit_part], int(
-        rig.shapes.vulnerability.max()), rewards)
+    expected_hit = hit_cost(rig.shapes.vulnerability[hit_part],
+                            rig.shapes.vulnerability.max(), rewards.hit_per_rank)
     np.testing.assert_allclose(terms[:, 4], np.where(hit, expected_hit, 0.0))
     np.testing.assert_array_equal(terms[:, 5], np.where(fell, rewards.fall, 0.0))
     np.testing.assert_array_equal(terms[:, 6], np.where(passed, rewards.dodge, 0.0))
