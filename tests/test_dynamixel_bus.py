@@ -147,9 +147,11 @@ def test_dropped_replies_time_out_after_counted_retries() -> None:
         r"There is no status packet",
     ):
         bus.read_state()
+    # The first try's fast read comes back short (one servo's block missing), the
+    # retries are plain sync reads, which wait for each servo and name the silent one.
     assert bus.stats.retries == 2
-    assert bus.stats.timeouts == 3
-    assert bus.stats.fast_fallbacks == 3
+    assert bus.stats.corrupt == 1 and bus.stats.timeouts == 2
+    assert bus.stats.fast_fallbacks == 1
 
 
 def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None:
@@ -164,9 +166,10 @@ def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None
     # sync read) the three tries took 216 ms; now each try fits the measured latency, so
     # the waits for replies that never came add up to persist_s and one try more. (The
     # wall clock bound is loose: a loaded machine holds the test up, not the bus.)
-    assert bus.stats.retries >= 2 and bus.stats.timeouts == bus.stats.retries + 1
+    failed = bus.stats.timeouts + bus.stats.corrupt
+    assert bus.stats.retries >= 2 and failed == bus.stats.retries + 1
     timeout_s = bus.reply_timeout_ms(SYNC_READ_BYTES + N, (STATUS_BYTES + STATE_LENGTH) * N) / 1000
-    assert bus.stats.timeouts * timeout_s < 0.05 + 2 * timeout_s < 0.15
+    assert failed * timeout_s < 0.05 + 2 * timeout_s < 0.15
     assert elapsed < 1.0, elapsed
 
 
@@ -216,7 +219,7 @@ def test_a_garbled_fast_read_falls_back_to_sync_read() -> None:
     chain.inject(Fault(FaultKind.GARBLE_BYTE, 6, count=1))
     state = bus.read_state()
     assert state.positions.shape == (N,)
-    assert bus.stats.fast_fallbacks == 1 and bus.stats.retries == 0
+    assert bus.stats.fast_fallbacks == 1 and bus.stats.retries == 1  # the retry: plain
 
 
 def test_persistent_garbling_raises_corrupt_packet_naming_the_servo() -> None:

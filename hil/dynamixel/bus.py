@@ -484,15 +484,24 @@ class DynamixelBus:
         """Read present position and velocity of every servo in one (fast) sync read.
 
         A servo whose status carries the Alert bit has its Hardware Error Status read as
-        well (one more transfer, only then). Failures of the fast read fall back to a
-        plain sync read, which names the servo that does not answer. Each waits for its
-        replies ``reply_timeout_ms``. Isolated servos are not read: NaN position and
+        well (one more transfer, only then). After a failed fast read the retries are plain
+        sync reads, which name the servo that does not answer. Each waits for its replies
+        ``reply_timeout_ms``. Isolated servos are not read: NaN position and
         velocity. ``persist_s``: see ``_retry``.
         """
         data: dict[int, bytes] = {}
         errors: dict[int, int] = {}
         if self._active_ids:
-            data, errors = self._retry("state read", None, self._read_once, persist_s)
+            # The fast read on the first try only: after it failed, the retries are plain
+            # reads, which name a silent servo, so the three tries of one that stopped
+            # answering take ~50 ms, not three fast and three plain timeouts (~110 ms).
+            first = [True]
+
+            def attempt() -> _Attempt:
+                fast, first[0] = self.fast_sync_read and first[0], False
+                return self._read_once(fast, fallback=self.config.bus.retries == 0)
+
+            data, errors = self._retry("state read", None, attempt, persist_s)
         positions = np.full(len(self._ids), np.nan)
         velocities = np.full(len(self._ids), np.nan)
         hardware = np.zeros(len(self._ids), dtype=np.int64)
@@ -545,7 +554,9 @@ class DynamixelBus:
             if bits:
                 raise HardwareAlertError(servo.joint, servo.id, int(bits))
 
-    def _read_once(self) -> _Attempt:
+    def _read_once(self, fast: bool, fallback: bool) -> _Attempt:
+        """One try of the state read: the fast sync read if ``fast``, else (or after it
+        failed, with ``fallback``) the plain sync read."""
         # The SDK's GroupSyncRead sends the request, but its receive side drops each
         # servo's error byte, where the Alert bit arrives; so the replies are taken with
         # the packet handler's own readRx / fastSyncReadRx.
@@ -553,7 +564,7 @@ class DynamixelBus:
         # before the replies are waited for (see the module docstring).
         n = len(self._active_ids)
         request = SYNC_READ_BYTES + n
-        if self.fast_sync_read:
+        if fast:
             result = self._state_group.fastSyncReadTxPacket()
             if result == COMM_SUCCESS:
                 timeout_ms = self.reply_timeout_ms(
@@ -564,6 +575,8 @@ class DynamixelBus:
             if result == COMM_SUCCESS:
                 return self._parse_fast(bytes(raw))
             self.stats.fast_fallbacks += 1
+            if not fallback:
+                return _Attempt(result)
         result = self._state_group.txPacket()
         timeout_ms = self.reply_timeout_ms(request, (STATUS_BYTES + STATE_LENGTH) * n)
         if result == COMM_SUCCESS:
