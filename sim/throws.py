@@ -18,12 +18,22 @@ import csv
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
+import numba
 import numpy as np
 
 from sim.csvfile import read_numeric_csv
 from sim.description import ASSETS_DIR
-from sim.geometry import BOX, GRAVITY, SPHERE, PartShapes, ballistic_at, part_distances
+from sim.geometry import (
+    BOX,
+    GRAVITY,
+    SPHERE,
+    PartShapes,
+    ballistic_at,
+    part_distances,
+    point_distances,
+)
 from sim.yamlfile import load_yaml
 
 SIDES = ("left", "right", "front")
@@ -42,6 +52,8 @@ REDRAW_KIND_ROUNDS = 10
 """Rounds after which a throw still wanted draws its kind anew."""
 _PATH_POINTS = 64
 """Samples along the stretch of a path near the body (about 2 cm apart for the rig)."""
+_PATH_FRACTIONS = np.linspace(0.0, 1.0, _PATH_POINTS)
+"""Where those samples lie between the stretch's start and end."""
 _SCAN_POINTS = 32
 """Coarse samples that find that stretch."""
 
@@ -169,15 +181,31 @@ def _near_window(position: np.ndarray, velocity: np.ndarray, aim: np.ndarray,
     return start, end
 
 
-def _still_gaps(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
-                start: np.ndarray, end: np.ndarray, shapes: PartShapes,
-                pose: tuple[np.ndarray, np.ndarray | None] | None) -> np.ndarray:
-    """Return gaps (m, _PATH_POINTS, n_parts) m between each path's sphere, at times from
-    ``start`` to ``end`` (m,) s, and the parts of the body held still in ``pose``."""
-    t = start[:, None] + (end - start)[:, None] * np.linspace(0.0, 1.0, _PATH_POINTS)
+class _StillPath(NamedTuple):
+    """What the compiled path checks read: each path's sphere (position, velocity (m, 3),
+    radius (m,)) between times ``start`` and ``end`` (m,) s, and the still body's parts
+    (centers (n, 3), rotations (n, 3, 3))."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    radius: np.ndarray
+    start: np.ndarray
+    end: np.ndarray
+    centers: np.ndarray
+    rotations: np.ndarray
+
+
+def _still_path(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                start: np.ndarray, end: np.ndarray,
+                pose: tuple[np.ndarray, np.ndarray | None] | None,
+                shapes: PartShapes) -> _StillPath:
+    """Return the paths from ``start`` to ``end`` (m,) s against the body held still in
+    ``pose`` (by default the neutral pose, axis-aligned), as float64 arrays."""
     centers, rotations = pose or (shapes.neutral_centers, None)
-    return (part_distances(ballistic_at(position, velocity, t), centers, rotations, shapes)
-            - radius[:, None, None])
+    if rotations is None:
+        rotations = np.broadcast_to(np.eye(3), (*np.shape(centers)[:-1], 3, 3))
+    return _StillPath(*(np.ascontiguousarray(x, dtype=np.float64) for x in (
+        position, velocity, radius, start, end, centers, rotations)))
 
 
 def first_hits(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
@@ -199,16 +227,11 @@ def first_hits(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
     end = ballistic_at(position, velocity, duration[:, None])[:, 0]
     start, _ = _near_window(position, velocity, end, shapes.reach_from(end) + radius,
                             duration, after=False)
-    gaps = _still_gaps(position, velocity, radius, start, duration, shapes, pose)
-    touching = np.asarray((gaps < 0).any(axis=2))
-    first = np.argmax(touching, axis=1)
-    rows = np.arange(len(first))
-    part = np.argmin(gaps[rows, first], axis=1)
-    closest = np.where(np.arange(_PATH_POINTS)[None, :, None] <= first[:, None, None],
-                       gaps, np.inf).min(axis=1)
-    closest[rows, part] = np.inf
-    clear = closest.min(axis=1) >= margin
-    return np.where(touching.any(axis=1), np.where(clear, part, -2), -1)
+    p = _still_path(position, velocity, radius, start, duration, pose, shapes)
+    out = np.empty(len(duration), dtype=np.int64)
+    _first_hits(p.position, p.velocity, p.radius, p.start, p.end, p.centers, p.rotations,
+                _PATH_FRACTIONS, shapes.types, shapes.sizes, 0.5 * GRAVITY, margin, out)
+    return out
 
 
 def still_clearance(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
@@ -221,7 +244,71 @@ def still_clearance(position: np.ndarray, velocity: np.ndarray, radius: np.ndarr
     """
     start, end = _near_window(position, velocity, aim, shapes.reach_from(aim) + radius,
                               flight_time(position, velocity, aim), after=True)
-    return _still_gaps(position, velocity, radius, start, end, shapes, pose).min(axis=(1, 2))
+    p = _still_path(position, velocity, radius, start, end, pose, shapes)
+    out = np.empty(len(start))
+    _still_clearance(p.position, p.velocity, p.radius, p.start, p.end, p.centers,
+                     p.rotations, _PATH_FRACTIONS, shapes.types, shapes.sizes,
+                     0.5 * GRAVITY, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _path_gaps(i: int, j: int, position: np.ndarray, velocity: np.ndarray,
+               radius: np.ndarray, start: np.ndarray, end: np.ndarray, centers: np.ndarray,
+               rotations: np.ndarray, fractions: np.ndarray, types: np.ndarray,
+               sizes: np.ndarray, half_gravity: np.ndarray, gaps: np.ndarray) -> None:
+    """Fill ``gaps`` (n,) with the gaps m between path i's sphere at its j-th time and the
+    parts (``ballistic_at`` and ``part_distances``, one point)."""
+    t = start[i] + (end[i] - start[i]) * fractions[j]
+    x = position[i, 0] + velocity[i, 0] * t + half_gravity[0] * t**2
+    y = position[i, 1] + velocity[i, 1] * t + half_gravity[1] * t**2
+    z = position[i, 2] + velocity[i, 2] * t + half_gravity[2] * t**2
+    point_distances(x, y, z, centers, rotations, types, sizes, gaps)
+    for n in range(gaps.shape[0]):
+        gaps[n] -= radius[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _first_hits(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                start: np.ndarray, end: np.ndarray, centers: np.ndarray,
+                rotations: np.ndarray, fractions: np.ndarray, types: np.ndarray,
+                sizes: np.ndarray, half_gravity: np.ndarray, margin: float,
+                out: np.ndarray) -> None:
+    """Fill ``out`` (m,) for ``first_hits``: along each path, the first point touching a
+    part names the deepest part there, -2 if another part came within ``margin`` up to
+    it; -1 where none touches."""
+    n_parts = centers.shape[0]
+    gaps, closest = np.empty(n_parts), np.empty(n_parts)
+    for i in range(out.shape[0]):
+        out[i] = -1
+        closest[:] = np.inf
+        for j in range(fractions.shape[0]):
+            _path_gaps(i, j, position, velocity, radius, start, end, centers, rotations,
+                       fractions, types, sizes, half_gravity, gaps)
+            part, deepest = -1, np.inf
+            for n in range(n_parts):
+                closest[n] = min(closest[n], gaps[n])
+                if gaps[n] < deepest:
+                    part, deepest = n, gaps[n]
+            if deepest < 0:
+                closest[part] = np.inf
+                out[i] = part if closest.min() >= margin else -2
+                break
+
+
+@numba.njit(cache=True, nogil=True)
+def _still_clearance(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                     start: np.ndarray, end: np.ndarray, centers: np.ndarray,
+                     rotations: np.ndarray, fractions: np.ndarray, types: np.ndarray,
+                     sizes: np.ndarray, half_gravity: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (m,) for ``still_clearance``: each path's smallest gap to any part."""
+    gaps = np.empty(centers.shape[0])
+    for i in range(out.shape[0]):
+        out[i] = np.inf
+        for j in range(fractions.shape[0]):
+            _path_gaps(i, j, position, velocity, radius, start, end, centers, rotations,
+                       fractions, types, sizes, half_gravity, gaps)
+            out[i] = min(out[i], gaps.min())
 
 
 def points_in_parts(unit: np.ndarray, parts: np.ndarray, shapes: PartShapes) -> np.ndarray:

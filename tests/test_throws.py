@@ -9,11 +9,13 @@ import pytest
 
 from sim.config import load_config
 from sim.dodge import DODGED, HIT, DodgeTask
-from sim.geometry import GRAVITY
+from sim.geometry import GRAVITY, ballistic_at, part_distances
 from sim.throws import (
     Throw,
     ThrowFileError,
     ThrowSampler,
+    _near_window,
+    first_hits,
     load_scenarios,
     parse_named_throw,
     read_throws,
@@ -127,3 +129,35 @@ def test_malformed_throw_file_names_the_line(tmp_path: Path, text: str, message:
     path.write_text(text)
     with pytest.raises(ThrowFileError, match=message):
         read_throws(path)
+
+
+def test_compiled_still_body_checks_match_the_path_checked_point_by_point(rig: Twin) -> None:
+    # first_hits and still_clearance walk each path in compiled code; here the same 64
+    # points of every path are measured at once with part_distances and reduced plainly.
+    rng = np.random.default_rng(5)
+    shapes, m = rig.shapes, 2000
+    aim = shapes.neutral_centers[rng.integers(len(shapes.names), size=m)]
+    aim[: m // 4, 1] += rng.choice([-0.6, 0.6], m // 4)  # a quarter aimed beside the body
+    position = aim + rng.normal(scale=1.0, size=(m, 3)) * [1.0, 1.0, 0.3] + [2.0, 0.0, 0.0]
+    duration = rng.uniform(0.3, 1.2, m)
+    velocity = (aim - position - 0.5 * GRAVITY * duration[:, None] ** 2) / duration[:, None]
+    radius = rng.uniform(0.03, 0.12, m)
+    still = rig.still_pose
+    pose = (still.part_centers, still.part_rotations)
+    end = ballistic_at(position, velocity, duration[:, None])[:, 0]
+    start, _ = _near_window(position, velocity, end, shapes.reach_from(end) + radius,
+                            duration, after=False)
+    t = start[:, None] + (duration - start)[:, None] * np.linspace(0.0, 1.0, 64)
+    gaps = part_distances(ballistic_at(position, velocity, t), *pose, shapes) - radius[:, None,
+                                                                                       None]
+    touching = (gaps < 0).any(axis=2)
+    first = np.argmax(touching, axis=1)
+    part = np.argmin(gaps[np.arange(m), first], axis=1)
+    closest = np.where(np.arange(64)[None, :, None] <= first[:, None, None], gaps,
+                       np.inf).min(axis=1)
+    closest[np.arange(m), part] = np.inf
+    expected = np.where(touching.any(axis=1), np.where(closest.min(axis=1) >= 0.01, part, -2),
+                        -1)
+    hits = first_hits(position, velocity, radius, duration, shapes, pose, margin=0.01)
+    assert (expected >= 0).sum() > 100 and (expected == -2).sum() > 10 and (expected == -1).any()
+    np.testing.assert_array_equal(hits, expected)
