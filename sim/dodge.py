@@ -26,8 +26,7 @@ from mujoco import batch as mjbatch
 
 from sim.batch_observation import BatchLayout, observe_batch
 from sim.config import DodgeConfig
-from sim.geometry import GRAVITY, path_samples, swept_contact
-from sim.observation import SphereState
+from sim.geometry import path_samples, swept_contact
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
 from sim.rewards import REWARD_TERMS, RewardBodies
 from sim.step_outcome import OutcomeRules, step_outcome
@@ -265,17 +264,11 @@ class DodgeTask:
         """Return (n,) bool: the sphere is in the air (launched, not yet past)."""
         return self.launched & (self.settle_left < 0)
 
-    def _sphere(self, ids: np.ndarray | slice = ALL) -> SphereState:
-        """Return the sphere's true state in simulations ``ids``."""
-        qa = self.twin.ball_qpos
-        return SphereState(self.qpos[ids, qa:qa + 3], self._sphere_velocity(ids),
-                           self.radius[ids], self._flying()[ids])
-
     def _sphere_velocity(self, ids: np.ndarray | slice = ALL) -> np.ndarray:
         """Return (k, 3) m/s: the velocity of the sphere's parabola in simulations ``ids``
         (MuJoCo's state lags it by g h / 2: see the launch in ``step``)."""
         da = self.twin.ball_dof
-        return self.qvel[ids, da:da + 3] + 0.5 * GRAVITY * self.h
+        return self.qvel[ids, da:da + 3] + self.layout.velocity_lag
 
     def true_observation(self, ids: np.ndarray | slice = ALL) -> np.ndarray:
         """Return observations (k, N_OBS) of simulations ``ids`` with the sphere's true state
@@ -323,7 +316,7 @@ class DodgeTask:
             # MuJoCo's semi-implicit Euler puts a free sphere g h t / 2 below the parabola of
             # its initial velocity after t s (h the time step: 2.5 cm after 0.5 s); launched
             # g h / 2 faster upward, its positions lie on the throw's own parabola.
-            self.qvel[launch, da:da + 3] = self.throw_vel[launch] - 0.5 * GRAVITY * self.h
+            self.qvel[launch, da:da + 3] = self.throw_vel[launch] - self.layout.velocity_lag
         flying = self._flying()
         if (~flying).any():
             self._park(np.nonzero(~flying)[0])
@@ -335,8 +328,9 @@ class DodgeTask:
             self.batch.step(nstep=twin.desc.n_substeps, stage=mujoco.mjtStage.mjSTAGE_POS)
         else:
             self._step_lagged(ctrl)
+        end_vel = self._sphere_velocity()
         if self.seen.active:
-            self.seen.push(self.qpos[:, qa:qa + 3], self._sphere_velocity(), flying)
+            self.seen.push(self.qpos[:, qa:qa + 3], end_vel, flying)
         obs, pose, gaps = self._observe()
 
         # Hits along the sphere's unobstructed path through this step, against the body's
@@ -363,9 +357,8 @@ class DodgeTask:
         self.min_clearance = np.where(flying, np.minimum(self.min_clearance, self.last_gap),
                                       self.min_clearance)
 
-        qa = twin.ball_qpos
         passed, fell, term_array, reward = step_outcome(
-            self.rules, pose, (self.qpos[:, qa:qa + 3], self._sphere_velocity(), self.radius),
+            self.rules, pose, (self.qpos[:, qa:qa + 3], end_vel, self.radius),
             flying, gaps, obs[:, 10], hit, hit_part, self.near_miss)
         self.episode_totals += term_array
         terms = {name: term_array[:, k] for k, name in enumerate(REWARD_TERMS)}
