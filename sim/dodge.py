@@ -26,9 +26,9 @@ from mujoco import batch as mjbatch
 
 from sim.batch_observation import BatchLayout, observe_batch
 from sim.config import DodgeConfig
-from sim.geometry import path_samples, swept_contact
+from sim.geometry import held_clearance, path_samples, swept_contact
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
-from sim.rewards import REWARD_TERMS, RewardBodies
+from sim.rewards import REWARD_TERMS, RewardBodies, held_clearance_potential
 from sim.step_outcome import OutcomeRules, step_outcome
 from sim.throws import Throw, ThrowSampler
 from sim.twin import BodyPose, Twin
@@ -49,6 +49,9 @@ REACH_MARGIN_M = 0.25
 brings the head about 0.25 m forward on the rig)."""
 BODY_MOTION_BOUND_M = 0.1
 """Upper bound of how far any part moves in one control step (5 rad/s at 1 m for 20 ms)."""
+HELD_POINTS = 32
+"""Points sampling the stretch of a sphere's path near the body for the held-clearance
+shaping (about 4 cm apart for the envelope's throws: a price, not a hit check)."""
 
 
 @dataclass
@@ -151,8 +154,10 @@ class DodgeTask:
         self.last_gap = np.full(n, np.inf)
         self.setpoint_vel = np.zeros((n, twin.n_joints))
         """The servo setpoints' velocities (n, n_joints) rad/s (the profile's state)."""
+        self.potential = np.zeros(n)
+        """The held-clearance shaping potential (n,) after each simulation's last step."""
         self.episode_totals = np.zeros((n, len(REWARD_TERMS)))
-        """Each episode's sum of each reward term so far (n, 7), in ``REWARD_TERMS`` order."""
+        """Each episode's sum of each reward term so far (n, 8), in ``REWARD_TERMS`` order."""
         self.episode_terms = {name: self.episode_totals[:, k]
                               for k, name in enumerate(REWARD_TERMS)}
         """The same by name (views)."""
@@ -220,6 +225,7 @@ class DodgeTask:
         self.min_clearance[ids] = np.inf
         self.last_gap[ids] = np.inf
         self.setpoint_vel[ids] = 0.0
+        self.potential[ids] = 0.0
         self.episode_totals[ids] = 0.0
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         obs, pose, _ = self._observe(ids)
@@ -285,6 +291,16 @@ class DodgeTask:
         return observe_batch(self.layout, self.all_ids[ids], self.arrays, self.radius,
                              self._flying(), seen)
 
+    def _held_potential(self, which: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+                        pose: BodyPose) -> np.ndarray:
+        """Return the held-clearance potential (k,) of the simulations ``which`` (n,) bool,
+        their spheres at ``position``, ``velocity`` (k, 3) m, m/s against ``pose``'s rows."""
+        gap = held_clearance(position, velocity, self.radius[which],
+                             self.twin.polygon.center, self.reach_xy,
+                             (pose.part_centers[which], pose.part_rotations[which]),
+                             self.twin.shapes, HELD_POINTS)
+        return held_clearance_potential(gap, self.config.rewards)
+
     # -- stepping --------------------------------------------------------------------------
 
     def step(self, action: np.ndarray) -> StepResult:
@@ -321,6 +337,10 @@ class DodgeTask:
         if (~flying).any():
             self._park(np.nonzero(~flying)[0])
         before = self.end_pose
+        shaped = self.config.rewards.held_clearance_weight != 0
+        if shaped and launch.any():
+            self.potential[launch] = self._held_potential(
+                launch, self.throw_pos[launch], self.throw_vel[launch], before)
         start_pos = self.qpos[:, qa:qa + 3].copy()
         start_vel = self._sphere_velocity()
 
@@ -357,9 +377,13 @@ class DodgeTask:
         self.min_clearance = np.where(flying, np.minimum(self.min_clearance, self.last_gap),
                                       self.min_clearance)
 
+        reached = np.zeros(n)
+        if shaped and flying.any():
+            reached[flying] = self._held_potential(flying, self.qpos[flying, qa:qa + 3],
+                                                   end_vel[flying], pose)
         passed, fell, term_array, reward = step_outcome(
             self.rules, pose, (self.qpos[:, qa:qa + 3], end_vel, self.radius),
-            flying, gaps, obs[:, 10], hit, hit_part, self.near_miss)
+            flying, gaps, obs[:, 10], hit, hit_part, self.near_miss, self.potential, reached)
         self.episode_totals += term_array
         terms = {name: term_array[:, k] for k, name in enumerate(REWARD_TERMS)}
 

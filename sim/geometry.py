@@ -205,6 +205,63 @@ def _swept_contact(position: np.ndarray, velocity: np.ndarray, duration: float,
         min_gap[i] = lowest
 
 
+def held_clearance(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                   center: np.ndarray, reach: float, pose: tuple[np.ndarray, np.ndarray],
+                   shapes: PartShapes, n_points: int) -> np.ndarray:
+    """Return (m,) m: how far each sphere's free flight from now would stay from the body
+    held as it is (< 0: the sphere would hit it), +inf where it never comes near.
+
+    ``position``, ``velocity`` (m, 3) m, m/s the spheres now, ``radius`` (m,) m; ``pose``
+    the parts' centers (m, n, 3) m and rotations (m, n, 3, 3). Only the stretch of the
+    flight within ``reach`` m (plus the radius) horizontally of ``center`` (2,) m, the
+    body's middle, and above the floor can touch the body: ``n_points`` points spread
+    over it sample it (a coarse measure: it prices poses, it does not decide hits).
+    """
+    m = len(position)
+    out = np.empty(m)
+    lead = (m,)
+    _held_clearance(rows(position, lead, 1), rows(velocity, lead, 1), rows(radius, lead, 0),
+                    np.ascontiguousarray(center, dtype=np.float64), reach, n_points,
+                    rows(pose[0], lead, 2), rows(pose[1], lead, 3), shapes.types,
+                    shapes.sizes, -GRAVITY[2], out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _held_clearance(position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                    center: np.ndarray, reach: float, n_points: int, centers: np.ndarray,
+                    rotations: np.ndarray, types: np.ndarray, sizes: np.ndarray, g: float,
+                    out: np.ndarray) -> None:
+    """Fill ``out`` (m,) for ``held_clearance``."""
+    gaps = np.empty(centers.shape[1])
+    for i in range(position.shape[0]):
+        out[i] = np.inf
+        r = reach + radius[i]
+        rx, ry = position[i, 0] - center[0], position[i, 1] - center[1]
+        vx, vy, vz = velocity[i, 0], velocity[i, 1], velocity[i, 2]
+        vv = vx * vx + vy * vy
+        t_floor = (vz + np.sqrt(vz * vz + 2 * g * max(position[i, 2] + radius[i], 0.0))) / g
+        if vv < 1e-12:  # straight down: near the body only if above it already
+            if rx * rx + ry * ry > r * r:
+                continue
+            t0, t1 = 0.0, t_floor
+        else:
+            closest = -(rx * vx + ry * vy) / vv
+            miss2 = rx * rx + ry * ry - closest * closest * vv
+            if miss2 > r * r:
+                continue
+            half = np.sqrt((r * r - miss2) / vv)
+            t0, t1 = max(closest - half, 0.0), min(closest + half, t_floor)
+        if t1 <= t0:
+            continue
+        for j in range(n_points):
+            t = t0 + (t1 - t0) * j / max(n_points - 1, 1)
+            point_distances(position[i, 0] + vx * t, position[i, 1] + vy * t,
+                            position[i, 2] + vz * t - 0.5 * g * t * t, centers[i],
+                            rotations[i], types, sizes, gaps)
+            out[i] = min(out[i], gaps.min() - radius[i])
+
+
 def ballistic_at(position: np.ndarray, velocity: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Return (..., k, 3) m: the free-flight positions from ``position``, ``velocity``
     (..., 3) m, m/s at times ``t`` (k,) or (..., k) s."""

@@ -36,7 +36,8 @@ from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
 TERMINAL_TERMS = ("hit", "fall", "dodge")
-REWARD_TERMS = STEP_TERMS + TERMINAL_TERMS
+SHAPING_TERMS = ("held_clearance",)
+REWARD_TERMS = STEP_TERMS + TERMINAL_TERMS + SHAPING_TERMS
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,9 @@ class RewardConfig:
     ``*_scale`` multiply each alpha (crouch 3, torso 1, neck 0.5, com 1 per cm);
     ``step_weight`` multiplies every step reward (1 in the paper);
     ``near_miss_step_scale`` multiplies them again in an episode whose sampled throw would
-    miss the still body (the paper has none: its throws all hit).
+    miss the still body (the paper has none: its throws all hit);
+    ``held_clearance_weight`` (reward per m, 0: off; the paper has none) prices each
+    step's change of the held pose's clearance (``held_clearance_potential``).
     """
 
     crouch_scale: float = 3.0
@@ -58,6 +61,33 @@ class RewardConfig:
     fall: float = -5.0
     dodge: float = 5.0
     near_miss_step_scale: float = 1.0
+    held_clearance_weight: float = 0.0
+    held_clearance_band_m: tuple[float, float] = (-0.2, 0.05)
+
+    def __post_init__(self) -> None:
+        low, high = self.held_clearance_band_m
+        if not low < high:
+            raise ValueError(f"held_clearance_band_m: {low} .. {high} is empty; give "
+                             "[lowest, highest] gap in m, lowest first")
+
+
+def held_clearance_potential(gap: np.ndarray, rewards: RewardConfig) -> np.ndarray:
+    """Return the shaping potential (n,) of gaps (n,) m between the sphere's coming path
+    and the body held in its pose (``sim.geometry.held_clearance``; +inf: it comes nowhere
+    near).
+
+    A step's shaping reward is the potential after it less the one before, and the
+    potential is 0 once the sphere is gone or the episode over, so over an episode the
+    shaping sums to minus the potential at the launch, whatever the policy does (Ng et
+    al., 1999: it cannot change which policy is best). What it changes is when the credit
+    comes: a step that moves the body out of the sphere's path is paid at once, not only
+    when the sphere has passed, and one that moves into it is charged at once. The gap is
+    clipped to ``held_clearance_band_m``: beyond its top (5 cm) a pose gains nothing by
+    clearing further, so a near miss pays for no motion; below its bottom a pose deep in
+    the path is no worse than one a little less deep.
+    """
+    low, high = rewards.held_clearance_band_m
+    return rewards.held_clearance_weight * np.clip(gap, low, high)
 
 
 @dataclass(frozen=True)

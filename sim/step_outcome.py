@@ -61,9 +61,10 @@ class OutcomeRules:
 
 def step_outcome(rules: OutcomeRules, pose: BodyPose, sphere: tuple[np.ndarray, ...],
                  flying: np.ndarray, gap: np.ndarray, com_margin: np.ndarray,
-                 hit: np.ndarray, hit_part: np.ndarray, near_miss: np.ndarray
+                 hit: np.ndarray, hit_part: np.ndarray, near_miss: np.ndarray,
+                 potential: np.ndarray, reached: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return ``passed``, ``fell`` (n,) bool, the reward terms (n, 7) in ``REWARD_TERMS``
+    """Return ``passed``, ``fell`` (n,) bool, the reward terms (n, 8) in ``REWARD_TERMS``
     order and the rewards (n,) of one step.
 
     ``pose`` the body's (n, ...) at the step's end; ``sphere`` its true position and
@@ -71,6 +72,10 @@ def step_outcome(rules: OutcomeRules, pose: BodyPose, sphere: tuple[np.ndarray, 
     nearest gap to the body; ``com_margin`` (n,) m the CoM's margin in the support
     polygon; ``hit``, ``hit_part`` (n,) this step's hits; ``near_miss`` (n,) bool the
     episodes whose throw misses the still body (their motion priced higher).
+    ``potential`` (n,) the held-clearance potential before the step
+    (``sim.rewards.held_clearance_potential``), updated in place to the one after it:
+    ``reached`` (n,) where the sphere still flies, 0 where it passed, hit or the body fell
+    (the shaping term is the change).
 
     Past: below the floor, or moving away from the body horizontally (the horizontal
     speed is constant in flight), beyond its horizontal reach and clear of every part (a
@@ -81,8 +86,8 @@ def step_outcome(rules: OutcomeRules, pose: BodyPose, sphere: tuple[np.ndarray, 
     terms, reward = np.empty((n, len(REWARD_TERMS))), np.empty(n)
     position, velocity, radius = sphere
     _step_outcome(pose.body_rotations, pose.com, position, velocity, radius, flying, gap,
-                  com_margin, hit, hit_part, near_miss, rules.thighs, rules.torso,
-                  rules.waist, rules.head, rules.center, rules.scales, rules.weights,
+                  com_margin, hit, hit_part, near_miss, potential, reached, rules.thighs,
+                  rules.torso, rules.waist, rules.head, rules.center, rules.scales, rules.weights,
                   rules.vulnerability, rules.max_rank, rules.reach_xy, rules.pass_clearance,
                   passed, fell, terms, reward)
     return passed, fell, terms, reward
@@ -92,7 +97,8 @@ def step_outcome(rules: OutcomeRules, pose: BodyPose, sphere: tuple[np.ndarray, 
 def _step_outcome(body_rotations: np.ndarray, com: np.ndarray, position: np.ndarray,
                   velocity: np.ndarray, radius: np.ndarray, flying: np.ndarray,
                   gap: np.ndarray, com_margin: np.ndarray, hit: np.ndarray,
-                  hit_part: np.ndarray, near_miss: np.ndarray, thighs: np.ndarray,
+                  hit_part: np.ndarray, near_miss: np.ndarray, potential: np.ndarray,
+                  reached: np.ndarray, thighs: np.ndarray,
                   torso: int, waist: int, head: int, center: np.ndarray, scales: np.ndarray,
                   weights: np.ndarray, vulnerability: np.ndarray, max_rank: int,
                   reach_xy: float, pass_clearance: float, passed: np.ndarray,
@@ -117,6 +123,9 @@ def _step_outcome(body_rotations: np.ndarray, com: np.ndarray, position: np.ndar
                        if hit[i] else 0.0)
         terms[i, 5] = fall if fell[i] else 0.0
         terms[i, 6] = dodge if passed[i] else 0.0
+        after = reached[i] if flying[i] and not (passed[i] or hit[i] or fell[i]) else 0.0
+        terms[i, 7] = after - potential[i]
+        potential[i] = after
         total = 0.0
         for k in range(terms.shape[1]):
             total += terms[i, k]

@@ -5,17 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from sim.config import load_config
 from sim.geometry import (
     BOX,
     CAPSULE,
+    GRAVITY,
     SPHERE,
     PartShapes,
     SupportPolygon,
     ballistic_at,
+    held_clearance,
     part_distances,
     path_samples,
     swept_contact,
 )
+from sim.throws import ThrowSampler
 
 
 def _shapes() -> PartShapes:
@@ -122,6 +126,39 @@ def test_swept_contact_matches_the_path_checked_point_by_point(rig) -> None:
     np.testing.assert_array_equal(hit, touching.any(axis=1))
     np.testing.assert_array_equal(part, expected_part)
     np.testing.assert_allclose(min_gap, gaps.min(axis=(1, 2)), atol=1e-12)
+
+
+def test_held_clearance_matches_the_whole_flight_checked_densely(rig) -> None:
+    # Envelope throws, hitting and near misses, against random poses of the rig: the
+    # clearance of the path's stretch near the body, at 32 points, is within a few cm of
+    # the smallest gap along the whole flight to the floor at 4,000 points (never below
+    # it: its points lie on the same path), wherever that gap is small enough to matter.
+    rng = np.random.default_rng(5)
+    sampler = ThrowSampler(load_config("rig").throws, rig.shapes)
+    throws = sampler.sample_many(rng, 400)
+    position = np.array([t.position for t in throws])
+    velocity = np.array([t.velocity for t in throws])
+    radius = np.array([t.radius for t in throws])
+    poses = [rig.pose(rng.uniform(rig.desc.lower, rig.desc.upper) * rng.random())
+             for _ in throws]
+    centers = np.stack([p.part_centers for p in poses])
+    rotations = np.stack([p.part_rotations for p in poses])
+    reach = float(np.abs(rig.shapes.neutral_centers[:, :2]).max() + 0.6)
+    got = held_clearance(position, velocity, radius, rig.polygon.center, reach,
+                         (centers, rotations), rig.shapes, 32)
+    t_floor = (velocity[:, 2] + np.sqrt(velocity[:, 2] ** 2 + 2 * 9.81 * (
+        position[:, 2] + radius))) / 9.81
+    t = t_floor[:, None] * np.linspace(0, 1, 4000)[None]
+    points = position[:, None] + velocity[:, None] * t[..., None] + 0.5 * GRAVITY * t[
+        ..., None] ** 2
+    dense = (part_distances(points, centers, rotations, rig.shapes).min(axis=(1, 2))
+             - radius)
+    near = dense < 0.2
+    assert near.mean() > 0.8 and (dense < 0).mean() > 0.3 and (dense > 0.02).any()
+    assert (got[near] >= dense[near] - 1e-3).all()
+    assert np.abs(got[near] - dense[near]).max() < 0.04
+    assert np.median(np.abs(got[near] - dense[near])) < 0.01
+    assert (np.sign(got) == np.sign(dense))[np.abs(dense) > 0.04].all()
 
 
 def test_support_polygon_margin() -> None:

@@ -2,15 +2,24 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
 from sim.config import load_config
-from sim.dodge import DodgeTask
+from sim.dodge import DODGED, HELD_POINTS, HIT, DodgeTask
 from sim.env import DodgeEnv
-from sim.rewards import REWARD_TERMS, RewardConfig, equation1, hit_cost, step_alphas
+from sim.geometry import held_clearance
+from sim.rewards import (
+    REWARD_TERMS,
+    RewardConfig,
+    equation1,
+    held_clearance_potential,
+    hit_cost,
+    step_alphas,
+)
 from sim.step_outcome import OutcomeRules, step_outcome
 from sim.twin import Twin
 
@@ -80,10 +89,12 @@ def test_the_batched_step_prices_every_pose_as_the_reward_functions_do(rig: Twin
     hit, hit_part = rng.random(n) < 0.5, rng.integers(n_parts, size=n)
     near_miss = rng.random(n) < 0.3
     sphere = (rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), np.full(n, 0.05))
-    flying = np.ones(n, dtype=bool)
+    flying = rng.random(n) < 0.9
+    before, reached = rng.uniform(-4, 1, n), rng.uniform(-4, 1, n)
+    potential = before.copy()
     passed, fell, terms, reward = step_outcome(
         rules, pose, sphere, flying, rng.uniform(-0.1, 0.3, n), rng.uniform(-0.1, 0.1, n),
-        hit, np.where(hit, hit_part, -1), near_miss)
+        hit, np.where(hit, hit_part, -1), near_miss, potential, reached)
     alphas = step_alphas(pose, task.bodies, rig.polygon, rewards)
     price = np.where(near_miss, 3.0, 1.0)
     for k, name in enumerate(("crouch", "torso", "neck", "com")):
@@ -93,5 +104,47 @@ def test_the_batched_step_prices_every_pose_as_the_reward_functions_do(rig: Twin
     np.testing.assert_allclose(terms[:, 4], np.where(hit, expected_hit, 0.0))
     np.testing.assert_array_equal(terms[:, 5], np.where(fell, rewards.fall, 0.0))
     np.testing.assert_array_equal(terms[:, 6], np.where(passed, rewards.dodge, 0.0))
+    # The shaping potential is kept where the sphere still flies, 0 where the episode's
+    # sphere is gone (passed, hit, fallen); the term is its change.
+    going = flying & ~passed & ~hit & ~fell
+    np.testing.assert_array_equal(potential, np.where(going, reached, 0.0))
+    np.testing.assert_array_equal(terms[:, 7], potential - before)
+    assert going.any() and (~going).any()
     assert not (passed & hit).any() and not (fell & hit).any() and fell.any()
     np.testing.assert_allclose(reward, terms.sum(axis=1), rtol=1e-12)
+
+
+def test_the_held_clearance_shaping_sums_to_minus_the_launch_potential(rig: Twin) -> None:
+    # Potential-based shaping: whatever the policy does, an episode's shaping terms add up
+    # to minus the potential of the still body against the throw at its launch, so it
+    # moves credit in time and never changes what an episode is worth. Hits, dodges and
+    # falls all end with the potential at 0.
+    base = load_config("rig")
+    config = dataclasses.replace(base, rewards=dataclasses.replace(
+        base.rewards, held_clearance_weight=20.0))
+    n = 32
+    task = DodgeTask(rig, config, n)
+    task.reset(np.arange(n))
+    rng = np.random.default_rng(3)
+
+    def launch_potential(ids: np.ndarray) -> np.ndarray:
+        gap = held_clearance(task.throw_pos[ids], task.throw_vel[ids], task.radius[ids],
+                             rig.polygon.center, task.reach_xy,
+                             (task.end_pose.part_centers[ids],
+                              task.end_pose.part_rotations[ids]), rig.shapes, HELD_POINTS)
+        return held_clearance_potential(gap, config.rewards)
+
+    start = launch_potential(np.arange(n))
+    assert (start < 0).any() and (start > 0).any()  # hits and near misses both drawn
+    ended: set[int] = set()
+    for _ in range(200):
+        result = task.step(rng.uniform(-1, 1, (n, 7)))
+        done = np.nonzero(result.terminated)[0]
+        np.testing.assert_allclose(task.episode_terms["held_clearance"][done], -start[done],
+                                   atol=1e-9)
+        ended |= set(result.outcome[done].tolist())
+        finished = np.nonzero(result.terminated | result.truncated)[0]
+        if len(finished):
+            task.reset(finished)
+            start[finished] = launch_potential(finished)
+    assert {DODGED, HIT} <= ended
