@@ -36,8 +36,9 @@ from sim.twin import BodyPose
 
 STEP_TERMS = ("crouch", "torso", "neck", "com")
 TERMINAL_TERMS = ("hit", "fall", "dodge")
-SHAPING_TERMS = ("held_clearance",)
-REWARD_TERMS = STEP_TERMS + TERMINAL_TERMS + SHAPING_TERMS
+ADDED_TERMS = ("deviation", "held_clearance")
+"""Terms the paper has not (both 0 unless configured): see ``RewardConfig``."""
+REWARD_TERMS = STEP_TERMS + TERMINAL_TERMS + ADDED_TERMS
 
 
 @dataclass(frozen=True)
@@ -47,9 +48,16 @@ class RewardConfig:
     ``*_scale`` multiply each alpha (crouch 3, torso 1, neck 0.5, com 1 per cm);
     ``step_weight`` multiplies every step reward (1 in the paper);
     ``near_miss_step_scale`` multiplies them again in an episode whose sampled throw would
-    miss the still body (the paper has none: its throws all hit);
-    ``held_clearance_weight`` (reward per m, 0: off; the paper has none) prices each
-    step's change of the held pose's clearance (``held_clearance_potential``).
+    miss the still body (the paper has none: its throws all hit).
+
+    Two terms the paper has not, off by default. ``deviation_weight`` (reward per degree,
+    each step, times the near-miss price) prices the crouch, torso and neck alphas
+    linearly: Equation 1 is nearly flat (-0.0100 at 1 degree, -0.0110 at 10), so it
+    prices that the body moves, hardly how far, and a policy whose mean sits a few
+    degrees off neutral pays as much as one at rest a hair away. ``held_clearance_weight``
+    (reward per m, 0: off) prices each step's change of the held pose's clearance
+    (``held_clearance_potential``), discounted by ``held_clearance_discount``, which must
+    be the learner's gamma for the shaping to leave the best policy unchanged.
     """
 
     crouch_scale: float = 3.0
@@ -61,8 +69,10 @@ class RewardConfig:
     fall: float = -5.0
     dodge: float = 5.0
     near_miss_step_scale: float = 1.0
+    deviation_weight: float = 0.0
     held_clearance_weight: float = 0.0
     held_clearance_band_m: tuple[float, float] = (-0.2, 0.05)
+    held_clearance_discount: float = 0.99
 
     def __post_init__(self) -> None:
         low, high = self.held_clearance_band_m
@@ -76,10 +86,12 @@ def held_clearance_potential(gap: np.ndarray, rewards: RewardConfig) -> np.ndarr
     and the body held in its pose (``sim.geometry.held_clearance``; +inf: it comes nowhere
     near).
 
-    A step's shaping reward is the potential after it less the one before, and the
+    A step's shaping reward is the potential after it, discounted
+    (``held_clearance_discount``, the learner's gamma), less the one before, and the
     potential is 0 once the sphere is gone or the episode over, so over an episode the
-    shaping sums to minus the potential at the launch, whatever the policy does (Ng et
-    al., 1999: it cannot change which policy is best). What it changes is when the credit
+    discounted shaping sums to minus the potential at the launch, whatever the policy does
+    (Ng et al., 1999: it cannot change which policy is best; undiscounted, a gain now and
+    its payback later would net a gain). What it changes is when the credit
     comes: a step that moves the body out of the sphere's path is paid at once, not only
     when the sphere has passed, and one that moves into it is charged at once. The gap is
     clipped to ``held_clearance_band_m``: beyond its top (5 cm) a pose gains nothing by

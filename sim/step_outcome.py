@@ -39,8 +39,8 @@ class OutcomeRules:
     scales: np.ndarray
     """(4,) the alphas' scales, in ``STEP_TERMS`` order."""
     weights: np.ndarray
-    """(5,) the step weight, the near-miss price, and the fall, dodge and hit-per-rank
-    rewards."""
+    """(7,) the step weight, the near-miss price, the fall, dodge and hit-per-rank
+    rewards, the deviation weight and the held-clearance discount."""
     vulnerability: np.ndarray
     max_rank: int
     reach_xy: float
@@ -54,7 +54,8 @@ class OutcomeRules:
                    np.array([rewards.crouch_scale, rewards.torso_scale, rewards.neck_scale,
                              rewards.com_scale]),
                    np.array([rewards.step_weight, rewards.near_miss_step_scale,
-                             rewards.fall, rewards.dodge, rewards.hit_per_rank]),
+                             rewards.fall, rewards.dodge, rewards.hit_per_rank,
+                             rewards.deviation_weight, rewards.held_clearance_discount]),
                    twin.shapes.vulnerability.astype(float),
                    int(twin.shapes.vulnerability.max()), reach_xy, pass_clearance)
 
@@ -64,7 +65,7 @@ def step_outcome(rules: OutcomeRules, pose: BodyPose, sphere: tuple[np.ndarray, 
                  hit: np.ndarray, hit_part: np.ndarray, near_miss: np.ndarray,
                  potential: np.ndarray, reached: np.ndarray
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Return ``passed``, ``fell`` (n,) bool, the reward terms (n, 8) in ``REWARD_TERMS``
+    """Return ``passed``, ``fell`` (n,) bool, the reward terms (n, 9) in ``REWARD_TERMS``
     order and the rewards (n,) of one step.
 
     ``pose`` the body's (n, ...) at the step's end; ``sphere`` its true position and
@@ -75,7 +76,7 @@ def step_outcome(rules: OutcomeRules, pose: BodyPose, sphere: tuple[np.ndarray, 
     ``potential`` (n,) the held-clearance potential before the step
     (``sim.rewards.held_clearance_potential``), updated in place to the one after it:
     ``reached`` (n,) where the sphere still flies, 0 where it passed, hit or the body fell
-    (the shaping term is the change).
+    (the shaping term is the discounted one after less the one before).
 
     Past: below the floor, or moving away from the body horizontally (the horizontal
     speed is constant in flight), beyond its horizontal reach and clear of every part (a
@@ -104,8 +105,8 @@ def _step_outcome(body_rotations: np.ndarray, com: np.ndarray, position: np.ndar
                   reach_xy: float, pass_clearance: float, passed: np.ndarray,
                   fell: np.ndarray, terms: np.ndarray, reward: np.ndarray) -> None:
     """Fill ``passed``, ``fell``, ``terms`` and ``reward`` (see ``step_outcome``)."""
-    step_weight, near_miss_price, fall, dodge, hit_per_rank = (
-        weights[0], weights[1], weights[2], weights[3], weights[4])
+    step_weight, near_miss_price, fall, dodge, hit_per_rank, deviation, discount = (
+        weights[0], weights[1], weights[2], weights[3], weights[4], weights[5], weights[6])
     alphas = np.empty(4)
     for i in range(flying.shape[0]):
         rx, ry = position[i, 0] - com[i, 0], position[i, 1] - com[i, 1]
@@ -123,8 +124,9 @@ def _step_outcome(body_rotations: np.ndarray, com: np.ndarray, position: np.ndar
                        if hit[i] else 0.0)
         terms[i, 5] = fall if fell[i] else 0.0
         terms[i, 6] = dodge if passed[i] else 0.0
+        terms[i, 7] = -deviation * (alphas[0] + alphas[1] + alphas[2]) * price
         after = reached[i] if flying[i] and not (passed[i] or hit[i] or fell[i]) else 0.0
-        terms[i, 7] = after - potential[i]
+        terms[i, 8] = discount * after - potential[i]
         potential[i] = after
         total = 0.0
         for k in range(terms.shape[1]):

@@ -333,9 +333,15 @@ def make_env(description: str, config: TrainConfig, seed: int) -> Any:
 
     from sim.vec_env import DodgeVecEnv
 
-    env = VecMonitor(DodgeVecEnv(config.n_envs, description, nthread=config.nthread, seed=seed,
-                                 variation=config.randomization,
-                                 levels=config.action_levels))
+    task_env = DodgeVecEnv(config.n_envs, description, nthread=config.nthread, seed=seed,
+                           variation=config.randomization, levels=config.action_levels)
+    rewards = task_env.config.rewards
+    if rewards.held_clearance_weight and rewards.held_clearance_discount != config.gamma:
+        raise ConfigError(
+            f"rewards.held_clearance_discount is {rewards.held_clearance_discount:g} but PPO's "
+            f"gamma is {config.gamma:g}: the shaping leaves the best policy unchanged only "
+            "with the learner's discount; set one to the other")
+    env = VecMonitor(task_env)
     return VecNormalize(env, norm_obs=True, norm_reward=config.norm_reward, gamma=config.gamma,
                         clip_obs=10.0)
 

@@ -78,7 +78,8 @@ def test_reward_is_the_sum_of_its_terms_every_step() -> None:
 def test_the_batched_step_prices_every_pose_as_the_reward_functions_do(rig: Twin) -> None:
     # The task's compiled step outcome against the plain functions, on random poses, with
     # near misses priced higher and hits on every part.
-    rewards = RewardConfig(crouch_scale=2.0, near_miss_step_scale=3.0, hit_per_rank=1.5)
+    rewards = RewardConfig(crouch_scale=2.0, near_miss_step_scale=3.0, hit_per_rank=1.5,
+                           deviation_weight=0.002, held_clearance_discount=0.9)
     task = DodgeTask(rig, load_config("rig"), 1)
     rules = OutcomeRules.of(rig, task.bodies, rewards, task.reach_xy, 0.05)
     rng = np.random.default_rng(8)
@@ -108,17 +109,19 @@ def test_the_batched_step_prices_every_pose_as_the_reward_functions_do(rig: Twin
     # sphere is gone (passed, hit, fallen); the term is its change.
     going = flying & ~passed & ~hit & ~fell
     np.testing.assert_array_equal(potential, np.where(going, reached, 0.0))
-    np.testing.assert_array_equal(terms[:, 7], potential - before)
+    np.testing.assert_array_equal(terms[:, 8], 0.9 * potential - before)
+    angles = sum(alphas[name] for name in ("crouch", "torso", "neck"))
+    np.testing.assert_allclose(terms[:, 7], -0.002 * angles * price, rtol=1e-12)
     assert going.any() and (~going).any()
     assert not (passed & hit).any() and not (fell & hit).any() and fell.any()
     np.testing.assert_allclose(reward, terms.sum(axis=1), rtol=1e-12)
 
 
 def test_the_held_clearance_shaping_sums_to_minus_the_launch_potential(rig: Twin) -> None:
-    # Potential-based shaping: whatever the policy does, an episode's shaping terms add up
-    # to minus the potential of the still body against the throw at its launch, so it
-    # moves credit in time and never changes what an episode is worth. Hits, dodges and
-    # falls all end with the potential at 0.
+    # Potential-based shaping: whatever the policy does, an episode's shaping terms,
+    # discounted as the learner discounts, add up to minus the potential of the still body
+    # against the throw at its launch, so it moves credit in time and never changes what
+    # an episode is worth. Hits, dodges and falls all end with the potential at 0.
     base = load_config("rig")
     config = dataclasses.replace(base, rewards=dataclasses.replace(
         base.rewards, held_clearance_weight=20.0))
@@ -136,15 +139,18 @@ def test_the_held_clearance_shaping_sums_to_minus_the_launch_potential(rig: Twin
 
     start = launch_potential(np.arange(n))
     assert (start < 0).any() and (start > 0).any()  # hits and near misses both drawn
+    discounted, weight = np.zeros(n), np.ones(n)
     ended: set[int] = set()
     for _ in range(200):
         result = task.step(rng.uniform(-1, 1, (n, 7)))
+        discounted += weight * result.terms["held_clearance"]
+        weight *= config.rewards.held_clearance_discount
         done = np.nonzero(result.terminated)[0]
-        np.testing.assert_allclose(task.episode_terms["held_clearance"][done], -start[done],
-                                   atol=1e-9)
+        np.testing.assert_allclose(discounted[done], -start[done], atol=1e-9)
         ended |= set(result.outcome[done].tolist())
         finished = np.nonzero(result.terminated | result.truncated)[0]
         if len(finished):
             task.reset(finished)
             start[finished] = launch_potential(finished)
+            discounted[finished], weight[finished] = 0.0, 1.0
     assert {DODGED, HIT} <= ended
