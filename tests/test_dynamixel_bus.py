@@ -189,6 +189,18 @@ def test_the_state_read_waits_as_long_as_the_measured_latency_needs(latency_s: f
     assert bus.stats.timeouts == bus.stats.retries == bus.stats.fast_fallbacks == 0
 
 
+def test_the_latency_measured_at_connect_is_the_replies_not_the_emulators_catch_up() -> None:
+    # The servos ran 10 s without a client; catching their motion up takes the emulator
+    # ~0.2 s, which real servos never spend: opening the port does it, not the first ping.
+    clock = ManualClock()
+    chain = EmulatedChain.from_config(rig_firmware(), clock=clock)
+    clock.advance(10.0)
+    bus = DynamixelBus(rig_firmware(), EmulatedPortHandler(chain))
+    bus.connect(scan_for_unexpected=False)
+    assert chain.elapsed_s == 10.0
+    assert bus.latency_ms < 50
+
+
 def test_an_isolated_servo_is_off_and_left_out_of_the_per_tick_transfers() -> None:
     bus, chain, _ = emulated_bus()
     bus.set_torque(True)

@@ -3,10 +3,14 @@
 ``EmulatedSerial`` offers what dynamixel-sdk's ``PortHandler`` calls on a
 ``serial.Serial`` (``write``, ``read``, ``in_waiting``, ``reset_input_buffer``, ``close``,
 ``baudrate``, ``is_open``), handing written bytes to an ``EmulatedChain`` and serving its
-replies once their ready time has come. ``EmulatedPortHandler`` is the SDK's own
-``PortHandler`` with only ``setupPort`` changed to open that object instead of a device,
-so every packet goes through the SDK's real client code. It also counts the bytes each
-way, for the per-tick byte budget.
+replies once their ready time has come. Opening it catches the chain's motion up to the
+present: the servos moved on while no client had the port, and real servos answer after
+their Return Delay Time, not after the emulator has computed that motion, so the first
+transfer (the pings at connect, which measure the adapter's latency) must not wait for
+it; the pty server does the same while its client is quiet. ``EmulatedPortHandler`` is
+the SDK's own ``PortHandler`` with only ``setupPort`` changed to open that object instead
+of a device, so every packet goes through the SDK's real client code. It also counts the
+bytes each way, for the per-tick byte budget.
 """
 
 from __future__ import annotations
@@ -31,6 +35,7 @@ class EmulatedSerial:
         self.bytes_read = 0
         self._pending: deque[Reply] = deque()
         self._offset = 0  # bytes of the first pending reply already read
+        chain.advance(chain.clock())
 
     def write(self, data: bytes | bytearray | list[int]) -> int:
         """Send ``data`` to the chain; return the number of bytes written."""
