@@ -163,14 +163,42 @@ def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None
         bus.read_state(persist_s=0.05)
     elapsed = time.monotonic() - start
     # With the SDK's own timeout (34 ms a missing reply, twice a try: fast, then plain
-    # sync read) the three tries took 216 ms; now each try fits the measured latency, so
-    # the waits for replies that never came add up to persist_s and one try more. (The
-    # wall clock bound is loose: a loaded machine holds the test up, not the bus.)
+    # sync read) the three tries took 216 ms; now a try gives the silent servo up once
+    # the replies after the first had time to come (its own and the 9 after it, at the
+    # measured latency), not after the whole read's wait, so the waits for replies that
+    # never came add up to persist_s and one try more. (The wall clock bound is loose: a
+    # loaded machine holds the test up, not the bus.)
     failed = bus.stats.timeouts + bus.stats.corrupt
     assert bus.stats.retries >= 2 and failed == bus.stats.retries + 1
-    timeout_s = bus.reply_timeout_ms(SYNC_READ_BYTES + N, (STATUS_BYTES + STATE_LENGTH) * N) / 1000
-    assert failed * timeout_s < 0.05 + 2 * timeout_s < 0.15
+    rest_s = bus.rest_timeout_ms((STATUS_BYTES + STATE_LENGTH) * 10, 10) / 1000
+    reply_s = bus.reply_timeout_ms(SYNC_READ_BYTES + N, (STATUS_BYTES + STATE_LENGTH) * N) / 1000
+    assert rest_s == pytest.approx(reply_s - HOST_JITTER_MS / 1000 - (26 + 38) * 1e-5)
+    assert failed * rest_s < 0.05 + 2 * rest_s < 0.15
     assert elapsed < 1.0, elapsed
+
+
+def test_a_servo_silent_among_answering_ones_is_waited_for_as_long_as_the_rest_need() -> None:
+    bus, chain, port = emulated_bus()
+    bus.patience_s = None
+    chain.inject(Fault(FaultKind.DROP_REPLY, 3, count=None))
+    waits_ms: list[float] = []
+    set_timeout = port.setPacketTimeoutMillis
+
+    def recorded(ms: float) -> None:
+        waits_ms.append(ms)
+        set_timeout(ms)
+
+    port.setPacketTimeoutMillis = recorded  # type: ignore[method-assign]
+    with pytest.raises(CommTimeoutError, match=r"\(id 3\): state read failed after 3 tries"):
+        bus.read_state()
+    status = STATUS_BYTES + STATE_LENGTH
+    first = bus.reply_timeout_ms(SYNC_READ_BYTES + N, status * N)
+    # Each plain try waits long for the first reply only, then for servo 3's reply and
+    # the 9 after it as long as their bytes and the latency need: no host jitter again.
+    rest = bus.rest_timeout_ms(status * 10, 10)
+    assert waits_ms[-4:] == [first, bus.rest_timeout_ms(status * N, N),
+                             bus.rest_timeout_ms(status * 11, 11), rest]
+    assert rest < first - HOST_JITTER_MS
 
 
 @pytest.mark.parametrize("latency_s", [0.0, 0.016])

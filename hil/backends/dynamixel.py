@@ -14,14 +14,15 @@ Lifecycle on the bus (``hil.dynamixel.bus.DynamixelBus``):
 - ``read``/``write``: one sync read / one sync write a tick. A failed transfer is
   retried by the bus (``retries`` in the bus file, and more while one more try still ends
   within ``fault_timeout_s`` of the first), each waiting for its replies as long as the
-  measured adapter latency needs (``DynamixelBus.reply_timeout_ms``). Then the reaction
-  is in proportion to the fault: a servo that stays silent or garbled, or reports a
-  hardware alert, is torqued off at once and left out (``DynamixelBus.isolate``): it
-  reads NaN with ``faults`` set, so the shutdown's rest ramp holds it while the healthy
-  servos ramp to rest, and the run stops with ``ServoFaultError`` (or
-  ``HardwareAlertError``, decoded, with the recovery) naming servo and cause. A failure
-  no one servo explains (the port lost, a transfer to all) raises ``BusFaultError``: a
-  ``LinkFault``, so torque goes off everywhere without a ramp.
+  measured adapter latency needs (``DynamixelBus.reply_timeout_ms`` for the first,
+  ``rest_timeout_ms`` for the others). Then the reaction is in proportion to the
+  fault: a servo that stays silent or garbled, or reports a hardware alert, is torqued
+  off at once and left out (``DynamixelBus.isolate``): it reads NaN with ``faults`` set,
+  so the shutdown's rest ramp holds it while the healthy servos ramp to rest, and the
+  run stops with ``ServoFaultError`` (or ``HardwareAlertError``, decoded, with the
+  recovery) naming servo and cause. A failure no one servo explains (the port lost, a
+  transfer to all) raises ``BusFaultError``: a ``LinkFault``, so torque goes off
+  everywhere without a ramp.
 - ``disable``: one broadcast Torque Enable = 0 (every servo obeys, even one whose replies
   are lost), then torque and watchdog off servo by servo, confirming each; servos that do
   not confirm are named.

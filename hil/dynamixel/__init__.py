@@ -28,9 +28,10 @@ The API the runtime's dynamixel backend uses (all angles rad, speeds rad/s, arra
 - ``read_state(persist_s=None) -> BusState(positions, velocities, hardware_errors,
   timestamp_ns)``: Present Velocity + Present Position (addresses 128..135) of all
   servos in one read; a servo whose status carries the Alert bit gets its Hardware Error
-  Status read too. It waits for the replies ``reply_timeout_ms`` (the SDK's formula with
-  the latency ``connect`` measured, ``latency_ms``); with ``persist_s`` a failing read is
-  retried beyond ``retries`` while one more try still ends within ``persist_s``.
+  Status read too. It waits ``reply_timeout_ms`` for the first byte of the replies (the
+  SDK's formula with the latency ``connect`` measured, ``latency_ms``), then
+  ``rest_timeout_ms`` for the rest; with ``persist_s`` a failing read is retried beyond
+  ``retries`` while one more try still ends within ``persist_s``.
 - ``isolate(servo_id)``: torque off on that servo alone (a sync write, no reply to wait
   for) and leave it out of the per-tick reads (NaN) and writes (``isolated``).
 - ``write_goal_positions(q) -> np.ndarray``: rounds to ticks, clamps to each servo's

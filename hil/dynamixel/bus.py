@@ -10,7 +10,11 @@ the SDK's packet timeout is the bytes on the wire plus ``2 * LATENCY_TIMER + 2``
 ``LATENCY_TIMER`` fixed at 16 ms (``dynamixel_sdk.port_handler.setPacketTimeout``), 34 ms
 of waiting for every reply that does not come, whatever the adapter. The bus uses the
 same formula with the latency it has: the kernel's latency timer of the port where it
-shows one, or the longest the pings at connect took beyond their bytes, whichever is larger.
+shows one, or the longest the pings at connect took beyond their bytes, whichever is larger,
+and ``HOST_JITTER_MS`` more, for the first byte of the replies. Once that came, the rest
+are waited for as long as their bytes, Return Delay Times and the latency need, without
+the jitter: so a servo that stays silent among others that answer fails a try in a few ms,
+and the retries fill the fault timeout instead of three long waits overrunning it.
 """
 
 from __future__ import annotations
@@ -89,10 +93,10 @@ is armed), s: nothing moves then, so a host or an emulator process starved for a
 (three 18 ms timeouts in a row refused starts at load 7-8 on 2 cores) delays the start
 instead of refusing it."""
 HOST_JITTER_MS = 10.0
-"""More waiting for the host's own scheduling, ms: with the SDK's slack alone, healthy
-runs over the emulator's pty at load 1.3-1.5 on 2 cores timed out three reads in a row in
-3 of 8 runs; with 10 ms more, none in 4 (a silent servo is then named after about 105 ms
-in process instead of 57)."""
+"""More waiting for the first byte of a read's replies, for the host's scheduling and the
+far end's, ms: with the SDK's slack alone, healthy runs over the emulator's pty at load
+1.3-1.5 on 2 cores timed out three reads in a row in 3 of 8 runs; with 10 ms more, none in
+4. The rest of the replies are not given it again (``rest_timeout_ms``)."""
 # Status error number 3: the servo saw a corrupted instruction, so sending it again helps.
 _RETRYABLE_STATUS = 3
 
@@ -485,16 +489,16 @@ class DynamixelBus:
 
         A servo whose status carries the Alert bit has its Hardware Error Status read as
         well (one more transfer, only then). After a failed fast read the retries are plain
-        sync reads, which name the servo that does not answer. Each waits for its replies
-        ``reply_timeout_ms``. Isolated servos are not read: NaN position and
-        velocity. ``persist_s``: see ``_retry``.
+        sync reads, which name the servo that does not answer. Each waits
+        ``reply_timeout_ms`` for the first of its replies, then ``rest_timeout_ms`` for the
+        rest. Isolated servos are not read: NaN position and velocity. ``persist_s``: see
+        ``_retry``.
         """
         data: dict[int, bytes] = {}
         errors: dict[int, int] = {}
         if self._active_ids:
             # The fast read on the first try only: after it failed, the retries are plain
-            # reads, which name a silent servo, so the three tries of one that stopped
-            # answering take ~50 ms, not three fast and three plain timeouts (~110 ms).
+            # reads, which name a silent servo, each try one wait, not a fast and a plain.
             first = [True]
 
             def attempt() -> _Attempt:
@@ -522,7 +526,8 @@ class DynamixelBus:
         )
 
     def reply_timeout_ms(self, request_bytes: int, reply_bytes: int) -> float:
-        """Return how long a read waits for its replies, ms, from the end of the request.
+        """Return how long a read waits for the first of its replies, ms, from the end of
+        the request.
 
         The SDK's packet timeout with the measured ``latency_ms`` for its fixed 16 ms: the
         request's and replies' bytes on the wire, twice the latency (a reply can straddle
@@ -532,6 +537,21 @@ class DynamixelBus:
         wire_ms = self.port.tx_time_per_byte * (request_bytes + reply_bytes)
         delay_ms = len(self._active_ids) * self.config.bus.return_delay_time_us / 1000
         return wire_ms + delay_ms + 2 * self.latency_ms + SDK_SLACK_MS + HOST_JITTER_MS
+
+    def rest_timeout_ms(self, reply_bytes: int, servos: int) -> float:
+        """Return how long a read waits for the rest of its replies once their first byte
+        came, ms: ``reply_bytes`` still to come from ``servos`` servos.
+
+        Their bytes on the wire and Return Delay Times, twice the latency and the SDK's 2
+        ms, without ``HOST_JITTER_MS``: once the first servo answered, the others answer
+        one after another at the wire's pace (a fast read's replies are one packet); a
+        host held up meanwhile finds the bytes waiting (``_receive``). So a servo that does
+        not answer among others that do is given up on after a few ms, not after the whole
+        read's wait.
+        """
+        wire_ms = self.port.tx_time_per_byte * reply_bytes
+        delay_ms = servos * self.config.bus.return_delay_time_us / 1000
+        return wire_ms + delay_ms + 2 * self.latency_ms + SDK_SLACK_MS
 
     def isolate(self, servo_id: int) -> None:
         """Turn torque off on servo ``servo_id`` at once and leave it out from now on.
@@ -565,10 +585,12 @@ class DynamixelBus:
         n = len(self._active_ids)
         request = SYNC_READ_BYTES + n
         if fast:
+            reply = FAST_HEADER_BYTES + (STATE_LENGTH + 4) * n
             result = self._state_group.fastSyncReadTxPacket()
             if result == COMM_SUCCESS:
-                timeout_ms = self.reply_timeout_ms(
-                    request, FAST_HEADER_BYTES + (STATE_LENGTH + 4) * n)
+                result = self._first_reply(self.reply_timeout_ms(request, reply))
+            if result == COMM_SUCCESS:
+                timeout_ms = self.rest_timeout_ms(reply, n)
                 self.port.setPacketTimeoutMillis(timeout_ms)
                 raw, result, _ = self._receive(timeout_ms, lambda: self.packet.fastSyncReadRx(
                     self.port, BROADCAST_ID, (STATE_LENGTH + 4) * n))
@@ -577,15 +599,19 @@ class DynamixelBus:
             self.stats.fast_fallbacks += 1
             if not fallback:
                 return _Attempt(result)
+        status = STATUS_BYTES + STATE_LENGTH
         result = self._state_group.txPacket()
-        timeout_ms = self.reply_timeout_ms(request, (STATUS_BYTES + STATE_LENGTH) * n)
-        if result == COMM_SUCCESS:
-            self.port.setPacketTimeoutMillis(timeout_ms)
+        if result != COMM_SUCCESS:
+            return _Attempt(result)
+        result = self._first_reply(self.reply_timeout_ms(request, status * n))
+        if result != COMM_SUCCESS:
+            return _Attempt(result, servo_id=self._active_ids[0])
         data: dict[int, bytes] = {}
         errors: dict[int, int] = {}
-        for servo_id in self._active_ids:
-            if result != COMM_SUCCESS:
-                break
+        for index, servo_id in enumerate(self._active_ids):
+            # This servo's reply and the ones after it are still to come, one after another.
+            timeout_ms = self.rest_timeout_ms(status * (n - index), n - index)
+            self.port.setPacketTimeoutMillis(timeout_ms)
             raw, result, error = self._receive(timeout_ms, functools.partial(
                 self.packet.readRx, self.port, servo_id, STATE_LENGTH))
             if result == COMM_SUCCESS:
@@ -595,6 +621,16 @@ class DynamixelBus:
             else:
                 return _Attempt(result, servo_id=servo_id)
         return _Attempt(result, value=(data, errors))
+
+    def _first_reply(self, timeout_ms: float) -> int:
+        """Wait up to ``timeout_ms`` ms for the first byte of a read's replies; return
+        COMM_SUCCESS once it is in the port, COMM_RX_TIMEOUT if none came."""
+        self.port.setPacketTimeoutMillis(timeout_ms)
+        while not self.port.getBytesAvailable():
+            # A host held up between the two calls finds the byte that came meanwhile.
+            if self.port.isPacketTimeout() and not self.port.getBytesAvailable():
+                return COMM_RX_TIMEOUT
+        return COMM_SUCCESS
 
     def _receive(self, timeout_ms: float, receive: Callable[[], tuple[Any, int, int]]
                  ) -> tuple[Any, int, int]:
