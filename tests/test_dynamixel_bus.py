@@ -166,8 +166,8 @@ def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None
     # sync read) the three tries took 216 ms; now a try gives the silent servo up once
     # the replies after the first had time to come (its own and the 9 after it, at the
     # measured latency), not after the whole read's wait, so the waits for replies that
-    # never came add up to persist_s and one try more. (The wall clock bound is loose: a
-    # loaded machine holds the test up, not the bus.)
+    # never came add up to persist_s at most: no try is begun that could not end by it.
+    # (The wall clock bound is loose: a loaded machine holds the test up, not the bus.)
     failed = bus.stats.timeouts + bus.stats.corrupt
     assert bus.stats.retries >= 2 and failed == bus.stats.retries + 1
     rest_s = bus.rest_timeout_ms((STATUS_BYTES + STATE_LENGTH) * 10, 10) / 1000

@@ -740,17 +740,19 @@ class DynamixelBus:
         """Run ``attempt`` until it succeeds; return its value or raise typed.
 
         It is tried 1 + ``retries`` times (bus file), and with ``persist_s`` s for longer
-        while another try, taking as long as the shortest so far, still ends within
-        ``persist_s`` of the first one's start. A state read's tries take ~15 ms with a
-        1 ms latency timer, so a persistent fault is raised within a 50 ms ``persist_s``;
-        with a 16 ms timer a try takes ~75 ms and the retries are kept: one reply held up
-        by the host (a loaded CPU) is not a fault. Without a ``persist_s`` of its own a
-        transfer persists for ``patience_s`` (while starting).
+        while another try, taking as long as the longest so far, still ends within
+        ``persist_s`` of the first one's start: ``persist_s`` is a deadline, so a try that
+        could not end by it is not begun. A state read's tries take a few ms when one servo
+        among answering ones is silent or garbled, ~15 ms when none answers (1 ms latency
+        timer), so a persistent fault is raised within a 50 ms ``persist_s``; with a 16 ms
+        timer a try takes ~75 ms and the retries are kept: one reply held up by the host (a
+        loaded CPU) is not a fault. Without a ``persist_s`` of its own a transfer persists
+        for ``patience_s`` (while starting).
         """
         tries = 1 + self.config.bus.retries
         persist_s = self.patience_s if persist_s is None else persist_s
         start = self._clock()
-        shortest = float("inf")
+        longest = 0.0
         number = 0
         while True:
             self.stats.transfers += 1
@@ -771,9 +773,9 @@ class DynamixelBus:
                     "and start again"
                 ) from exc
             ended = self._clock()
-            shortest = min(shortest, ended - begun)
+            longest = max(longest, ended - begun)
             last = number >= tries and (persist_s is None
-                                        or ended + shortest - start > persist_s)
+                                        or ended + longest - start > persist_s)
             who = outcome.servo_id if outcome.servo_id is not None else servo_id
             joint = self._joint_of.get(who) if who is not None else None
             if outcome.result == COMM_SUCCESS and not outcome.error & ~ALERT_BIT:
