@@ -7,7 +7,8 @@ times per fault kind, and prints a Markdown line per kind with medians (and the 
 when the backend isolated the faulty servo (the torque off sent to it alone), when its
 torque was off (the emulator's register; a missing servo hears nothing, so never), when
 every other servo's torque was off (after their rest ramp), the rest ramp's ticks, the
-exit code; then the bus's measured latency and state-read timeout, and the ``uptime`` load.
+exit code; then the bus's measured latency and state-read timeouts (for the first reply,
+for the rest), and the ``uptime`` load.
 
 Usage: ``PYTHONPATH=. python tools/bench_fault_reaction.py [--at 3.0] [--repeats 5]``.
 """
@@ -48,7 +49,7 @@ def main() -> None:
     parser.add_argument("--at", type=float, default=3.0, help="fault time, emulator s")
     parser.add_argument("--repeats", type=int, default=5, help="runs per fault kind")
     args = parser.parse_args()
-    latency = timeout = 0.0
+    latency = timeout = rest = 0.0
     with tempfile.TemporaryDirectory() as tmp:
         policy = write_linear_policy(Path(tmp) / "linear.onnx")
         print("| fault on servo 8 | isolated after | its torque off after | others' torque "
@@ -85,11 +86,12 @@ def main() -> None:
                 n = len(chain.servos)
                 timeout = backend.bus.reply_timeout_ms(SYNC_READ_BYTES + n,
                                                        (STATUS_BYTES + STATE_LENGTH) * n)
+                rest = backend.bus.rest_timeout_ms((STATUS_BYTES + STATE_LENGTH) * n, n)
             print(f"| {kind.value} | {_figure(isolated, 1000, 'ms')} | "
                   f"{_figure(faulty_off, 1000, 'ms')} | {_figure(others_off, 1000, 'ms')} | "
                   f"{np.median(ramp):.0f} | {', '.join(map(str, sorted(codes)))} |")
-    print(f"bus: measured latency {latency:.2f} ms, state read timeout {timeout:.1f} ms "
-          "(the SDK's own: 34 ms + bytes)")
+    print(f"bus: measured latency {latency:.2f} ms, state read timeout {timeout:.1f} ms for "
+          f"the first reply (the SDK's own: 34 ms + bytes), {rest:.1f} ms for the rest")
     load = os.getloadavg()
     print(f"load {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
