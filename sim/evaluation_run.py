@@ -56,6 +56,10 @@ class EvalRequest:
     scenarios: bool = True
     throws_file: Path | None = None
     random: int = 0
+    near_misses: int = 0
+    """Near misses of the training sampler (throws that would miss the still body), drawn
+    with ``seed``: a development set for needless motion, apart from the held-out ``near``
+    family."""
     seed: int = 1000
     report: Path | None = None
     nthread: int = 2
@@ -80,7 +84,8 @@ class EvalOutcome:
 def throw_sets(request: EvalRequest, sampler: ThrowSampler, scenarios: tuple[Scenario, ...],
                body: Body | None = None) -> dict[str, list[Throw]]:
     """Return the request's throw sets by name (``paper17``, the file's name,
-    ``random<N>_seed<S>``, ``<family><N>_seed<S>``), as the JSON document names them.
+    ``random<N>_seed<S>``, ``nearmiss<N>_seed<S>``, ``<family><N>_seed<S>``), as the JSON
+    document names them.
 
     The families are drawn against the still ``body`` (``sim.throw_families.twin_body``).
     """
@@ -98,6 +103,11 @@ def throw_sets(request: EvalRequest, sampler: ThrowSampler, scenarios: tuple[Sce
                                  sampler.shapes, sampler.still_pose)
         sets[f"random{request.random}_seed{request.seed}"] = hits_only.sample_many(
             np.random.default_rng(request.seed), request.random)
+    if request.near_misses:
+        misses_only = ThrowSampler(dataclasses.replace(sampler.config, near_miss_fraction=1.0),
+                                   sampler.shapes, sampler.still_pose)
+        sets[f"nearmiss{request.near_misses}_seed{request.seed}"] = misses_only.sample_many(
+            np.random.default_rng(request.seed), request.near_misses)
     for family in dict.fromkeys(request.families):
         assert body is not None
         sets[f"{family}{request.family_n}_seed{request.seed}"] = family_throws(

@@ -166,6 +166,22 @@ def test_one_table_per_set_and_one_over_all_only_for_several(tmp_path, capsys) -
     assert "dodge rate by part" in text
 
 
+def test_near_misses_are_the_training_samplers_own_and_all_miss_a_still_body(
+        tmp_path, capsys) -> None:
+    # The development set for needless motion: drawn by the training sampler (not the
+    # held-out family's code), every one missing the still body, so "still" never moves
+    # for them and is never hit.
+    from hil.cli import main
+
+    out = tmp_path / "eval.json"
+    assert main(["eval", "--policy", "still", "--near-misses", "8", "--seed", "4",
+                 "--json", str(out)]) == 0
+    assert "nearmiss8_seed4 (8 throws)" in capsys.readouterr().out
+    summary = json.loads(out.read_text())["sets"]["nearmiss8_seed4"]["summary"]
+    assert summary["near_misses"] == 8 and summary["near_misses_hit"] == 0
+    assert summary["needless_motion_rate"] == 0.0
+
+
 def test_eval_refuses_an_unknown_family_and_a_bad_n(capsys) -> None:
     from hil.cli import main
 

@@ -140,6 +140,9 @@ def register_export_eval(subparsers: Any) -> None:
     p.add_argument("--scenarios", choices=["paper17"], help="the paper's 17 test throws")
     p.add_argument("--throws", type=Path, help="CSV of throws (x,y,z,vx,vy,vz,radius)")
     p.add_argument("--random", type=positive_int, metavar="N", help="N random throws")
+    p.add_argument("--near-misses", type=positive_int, metavar="N",
+                   help="N near misses of the training sampler (a development set for "
+                   "needless motion; the held-out one is --family near)")
     p.add_argument("--family", action="append", choices=FAMILIES, default=[],
                    help="a held-out throw family (docs/throws.md): aim, grid, toss or near; "
                    "repeat for several")
@@ -233,10 +236,11 @@ def _eval(args: argparse.Namespace) -> int:
         perturbation = parse_perturbations(args.perturb)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    chosen = args.throws or args.random or args.family
+    chosen = args.throws or args.random or args.near_misses or args.family
     request = EvalRequest(description=args.description, policies=tuple(args.policy),
                           scenarios=args.scenarios == "paper17" or not chosen,
-                          throws_file=args.throws, random=args.random or 0, seed=args.seed,
+                          throws_file=args.throws, random=args.random or 0,
+                          near_misses=args.near_misses or 0, seed=args.seed,
                           report=args.report, nthread=args.nthread,
                           families=tuple(args.family), family_n=args.n,
                           perturbation=perturbation, robustness=args.robustness)
