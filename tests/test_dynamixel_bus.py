@@ -154,6 +154,20 @@ def test_dropped_replies_time_out_after_counted_retries() -> None:
     assert bus.stats.fast_fallbacks == 1
 
 
+def test_a_bus_where_no_servo_answers_is_retried_and_named_not_left_busy() -> None:
+    # No reply at all (the servos' power off): each try waits for a first reply that never
+    # comes, and frees the port for the next, so the tries time out and name the first
+    # servo; the SDK's busy flag left set made the last try fail with "Port is in use!".
+    bus, chain, _ = emulated_bus()
+    bus.patience_s = None
+    for servo in chain.servos:
+        chain.inject(Fault(FaultKind.DROP_REPLY, servo.id, count=None))
+    with pytest.raises(CommTimeoutError, match=r"\(id 1\): state read failed after 3 tries: "
+                       r"There is no status packet"):
+        bus.read_state()
+    assert not bus.port.is_using and bus.stats.timeouts == 2
+
+
 def test_a_silent_servo_is_named_within_persist_s_however_many_retries() -> None:
     bus, chain, _ = emulated_bus()
     chain.inject(Fault(FaultKind.DROP_REPLY, 3, count=None))

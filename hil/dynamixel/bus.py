@@ -624,11 +624,15 @@ class DynamixelBus:
 
     def _first_reply(self, timeout_ms: float) -> int:
         """Wait up to ``timeout_ms`` ms for the first byte of a read's replies; return
-        COMM_SUCCESS once it is in the port, COMM_RX_TIMEOUT if none came."""
+        COMM_SUCCESS once it is in the port, COMM_RX_TIMEOUT if none came (the port then
+        free again, as the SDK's receive, not called, would have left it)."""
         self.port.setPacketTimeoutMillis(timeout_ms)
         while not self.port.getBytesAvailable():
             # A host held up between the two calls finds the byte that came meanwhile.
             if self.port.isPacketTimeout() and not self.port.getBytesAvailable():
+                # The request's Tx set the SDK's busy flag and only a receive clears it:
+                # left set, every retry failed with "Port is in use!".
+                self.port.is_using = False
                 return COMM_RX_TIMEOUT
         return COMM_SUCCESS
 
