@@ -44,9 +44,6 @@ THROW_LOW = 8
 PATH_SPACING_M = 0.01
 """Spacing of the hit checks along the sphere's path: fine enough to tell which of two
 adjacent parts it touches first, and far below the thinnest part plus a sphere's diameter."""
-REACH_MARGIN_M = 0.25
-"""How much further than at neutral a pose can reach horizontally (a full waist pitch
-brings the head about 0.25 m forward on the rig)."""
 BODY_MOTION_BOUND_M = 0.1
 """Upper bound of how far any part moves in one control step (5 rad/s at 1 m for 20 ms)."""
 HELD_POINTS = 32
@@ -113,9 +110,7 @@ class DodgeTask:
         self.settle_steps = round(ep.settle_s / self.dt)
         self.neutral_com_z = float(twin.pose(np.zeros(twin.n_joints)).com[2])
         self.layout = BatchLayout.of(twin, self.neutral_com_z)
-        self.reach_xy = float(np.linalg.norm(
-            np.abs(shapes.neutral_centers[:, :2] - twin.polygon.center)
-            + shapes.sizes.max(axis=1)[:, None], axis=1).max()) + REACH_MARGIN_M
+        self.reach_xy = twin.reach_xy
         """How far (m) the body reaches horizontally from its centre, in any pose."""
         bounds = (self.variation.bounds if isinstance(self.variation, Randomization)
                   else self.variation)

@@ -435,17 +435,7 @@ def twin_body(twin: Twin, pass_clearance_m: float) -> Body:
     """Return the still ``Body`` of ``twin``, with the dodge task's horizontal reach."""
     still = twin.still_pose
     return Body(twin.shapes, still.part_centers, still.part_rotations, np.asarray(still.com),
-                pass_clearance_m, task_reach_xy(twin))
-
-
-def task_reach_xy(twin: Twin) -> float:
-    """Return ``sim.dodge.DodgeTask.reach_xy`` of ``twin`` (m) without building a task."""
-    from sim.dodge import REACH_MARGIN_M
-
-    shapes = twin.shapes
-    return float(np.linalg.norm(np.abs(shapes.neutral_centers[:, :2] - twin.polygon.center)
-                                + shapes.sizes.max(axis=1)[:, None], axis=1).max()
-                 ) + REACH_MARGIN_M
+                pass_clearance_m, twin.reach_xy)
 
 
 def flight_time_bin(time_s: float) -> str:

@@ -22,6 +22,9 @@ from sim.mjcf import BALL, PARKING_POSITION_M, build_spec, load_bearing_joints
 
 STILL_SETTLE_S = 1.0
 """How long the twin holds its neutral targets to settle into its still pose, s."""
+REACH_MARGIN_M = 0.25
+"""How much further than at neutral a pose can reach horizontally (a full waist pitch
+brings the head about 0.25 m forward on the rig)."""
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,15 @@ class Twin:
     def still_pose(self) -> BodyPose:
         """Return the body's pose at ``still_q``."""
         return self.pose(self.still_q)
+
+    @cached_property
+    def reach_xy(self) -> float:
+        """How far (m) the body reaches horizontally from its centre (the support polygon's),
+        in any pose: the neutral parts' farthest extent and ``REACH_MARGIN_M``."""
+        shapes = self.shapes
+        return float(np.linalg.norm(np.abs(shapes.neutral_centers[:, :2] - self.polygon.center)
+                                    + shapes.sizes.max(axis=1)[:, None], axis=1).max()
+                     ) + REACH_MARGIN_M
 
     @cached_property
     def _kinematics_data(self) -> mujoco.MjData:

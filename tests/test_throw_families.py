@@ -169,4 +169,4 @@ def test_the_still_paths_pass_rule_uses_the_dodge_tasks_reach(rig: Twin, human: 
 
     twin = rig if description == "rig" else human
     task = DodgeTask(twin, load_config(description), 1)
-    assert tf.task_reach_xy(twin) == pytest.approx(task.reach_xy)
+    assert tf.twin_body(twin, 0.25).reach_xy_m == task.reach_xy
