@@ -6,7 +6,8 @@ Each tick, in training's order and with training's own functions:
 2. observation: ``sim.observation.observe`` on the measured positions and velocities and
    the estimated sphere (``SphereState(visible=False)`` when there is none);
 3. inference: the ONNX policy (or a baseline) gives the action (7,) and joint targets,
-   replaced by the neutral pose while no sphere is seen (``ActionMap.hold_neutral``);
+   replaced by the neutral pose while no sphere is seen, and while the one seen has not
+   yet threatened the still body (``ActionMap.hold_neutral``, ``sim.threat``);
 4. the servo profile (``ActionMap.step_setpoints``: speed and acceleration limits) from the
    last command sent and its velocity toward the targets, with the crouch kept
    coordinated: what the policy saw in training.
@@ -35,6 +36,7 @@ from hil.estimator import SphereEstimate
 from sim.actions import ACTION_NAMES
 from sim.observation import OBSERVATION_NAMES, SphereState, observe, sphere_clearance
 from sim.policy import OnnxPolicy, Policy
+from sim.threat import ThreatTest
 from sim.twin import BodyPose, Twin
 
 _VISIBLE = OBSERVATION_NAMES.index("sphere_visible")
@@ -87,6 +89,10 @@ class PolicyRunner:
         self._no_sphere = SphereState(np.zeros(3), np.zeros(3), np.asarray(default_radius_m),
                                       np.asarray(False))
         self._no_gaps = np.zeros(len(twin.shapes.names))
+        self.threat = ThreatTest.of(twin)
+        self.engaged = False
+        """The sphere seen now has threatened the still body since it was first seen: the
+        policy acts (``sim.threat``); False again once no sphere is seen."""
 
     def sphere_state(self, estimate: SphereEstimate | None) -> SphereState:
         """Return the observation's sphere for ``estimate`` (None: no sphere)."""
@@ -108,6 +114,17 @@ class PolicyRunner:
                 else sphere_clearance(pose, sphere.position, sphere.radius, twin.shapes))
         obs = observe(q, qd, pose, sphere, gaps, twin.actions, twin.polygon, self.neutral_com_z)
         return obs, pose
+
+    def _engage(self, estimate: SphereEstimate | None) -> None:
+        """Update ``engaged`` for this tick's sphere ``estimate`` (None: none seen)."""
+        if estimate is None:
+            self.engaged = False
+        elif not self.engaged:
+            sphere = self.sphere_state(estimate)
+            self.engaged = bool(self.threat.threatens(
+                np.asarray(sphere.position, dtype=float)[None],
+                np.asarray(sphere.velocity, dtype=float)[None],
+                np.asarray(sphere.radius, dtype=float)[None])[0])
 
     def infer(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the action (7,) and joint targets (n,) rad for ``obs`` (N_OBS,)."""
@@ -200,9 +217,12 @@ class PolicyRunner:
         its velocity (n,) rad/s."""
         obs, pose = self.observe(state, estimate)
         action, targets = self.infer(obs)
-        # As in training: with no sphere seen the body holds neutral, whatever the policy
-        # says; but a policy emitting NaN/inf is held and stops the run, sphere or not.
+        self._engage(estimate)
+        # As in training: with no sphere seen, or none that threatens, the body holds
+        # neutral, whatever the policy says; but a policy emitting NaN/inf is held and
+        # stops the run, sphere or not.
         if np.isfinite(action).all() and np.isfinite(targets).all():
-            targets = self.twin.actions.hold_neutral(targets, obs[_VISIBLE] > 0.5)
+            targets = self.twin.actions.hold_neutral(
+                targets, np.asarray(obs[_VISIBLE] > 0.5 and self.engaged))
         desired, _ = self.twin.actions.step_setpoints(last_command, last_velocity, targets, dt)
         return Decision(obs, action, targets, desired, pose)

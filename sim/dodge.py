@@ -7,7 +7,8 @@ single env seeded s + i exactly.
 
 An episode: the rig stands at neutral; after the launch delay the sphere is thrown (a
 sampled throw, or one given); every control step with the sphere in flight the policy's
-action becomes joint targets (the neutral pose otherwise: ``ActionMap.hold_neutral``), the
+action becomes joint targets once the sphere it sees threatens the body (the neutral pose
+otherwise: ``ActionMap.hold_neutral``, ``sim.threat``), the
 servo setpoints move toward them as the servos' profile moves them (speed and acceleration
 limits: ``ActionMap.step_setpoints``) and the physics advances. The
 episode ends when the sphere hits a part (terminal hit reward), when the CoM leaves the
@@ -30,6 +31,7 @@ from sim.geometry import held_clearance, path_samples, swept_contact
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
 from sim.rewards import REWARD_TERMS, RewardBodies, held_clearance_potential
 from sim.step_outcome import OutcomeRules, step_outcome
+from sim.threat import ThreatTest
 from sim.throws import Throw, ThrowSampler
 from sim.twin import BodyPose, Twin
 
@@ -151,6 +153,10 @@ class DodgeTask:
         """The servo setpoints' velocities (n, n_joints) rad/s (the profile's state)."""
         self.potential = np.zeros(n)
         """The held-clearance shaping potential (n,) after each simulation's last step."""
+        self.threat = ThreatTest.of(twin)
+        self.engaged = np.zeros(n, dtype=bool)
+        """(n,) the sphere of the episode has been seen to threaten the body: the policy
+        acts (``sim.threat``)."""
         self.episode_totals = np.zeros((n, len(REWARD_TERMS)))
         """Each episode's sum of each reward term so far (n, 8), in ``REWARD_TERMS`` order."""
         self.episode_terms = {name: self.episode_totals[:, k]
@@ -221,6 +227,7 @@ class DodgeTask:
         self.last_gap[ids] = np.inf
         self.setpoint_vel[ids] = 0.0
         self.potential[ids] = 0.0
+        self.engaged[ids] = False
         self.episode_totals[ids] = 0.0
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         obs, pose, _ = self._observe(ids)
@@ -286,6 +293,22 @@ class DodgeTask:
         return observe_batch(self.layout, self.all_ids[ids], self.arrays, self.radius,
                              self._flying(), seen)
 
+    def _engage(self, flying: np.ndarray) -> None:
+        """Mark the simulations whose flying (n,) sphere, as the policy saw it at the last
+        observation, now threatens the still body."""
+        check = np.nonzero(flying & ~self.engaged)[0]
+        if not len(check):
+            return
+        if self.seen.active:
+            position, velocity = self.seen.seen_pos[check], self.seen.seen_vel[check]
+            visible = self.seen.seen_vis[check]
+        else:
+            qa = self.twin.ball_qpos
+            position, velocity = self.qpos[check, qa:qa + 3], self._sphere_velocity(check)
+            visible = np.ones(len(check), dtype=bool)
+        self.engaged[check] = visible & self.threat.threatens(position, velocity,
+                                                              self.radius[check])
+
     def _held_potential(self, which: np.ndarray, position: np.ndarray, velocity: np.ndarray,
                         pose: BodyPose) -> np.ndarray:
         """Return the held-clearance potential (k,) of the simulations ``which`` (n,) bool,
@@ -301,7 +324,10 @@ class DodgeTask:
     def step(self, action: np.ndarray) -> StepResult:
         """Advance every simulation one control step under ``action`` (n, 7)."""
         twin, n = self.twin, self.n
-        targets = twin.actions.hold_neutral(twin.actions.targets(action), self._flying())
+        flying = self._flying()
+        self._engage(flying)
+        targets = twin.actions.hold_neutral(twin.actions.targets(action),
+                                            flying & self.engaged)
         if self.target_history.shape[1] > 1:  # the servos get the targets of delay ticks ago
             depth = self.target_history.shape[1]
             rows = np.arange(n)

@@ -1,0 +1,59 @@
+"""Whether a sphere threatens the body: the gate in front of every policy.
+
+A sphere whose path, as the policy sees it, would pass the still body with more than
+``THREAT_MARGIN_M`` to spare needs no motion at all (the issue's "no motion for throws that
+would miss a still body by more than 5 cm"). Trained policies could not tell: every one
+moved fully for every near miss of the training sampler, and was hit by some of them
+(docs/training.md, "What the rig's policy misses"). So the body holds neutral, whatever the
+policy says, until the sphere it sees is a threat; from then on the policy acts until the
+sphere is gone, even if a noisy estimate wavers back over the margin (a dodge begun is not
+broken off). In training, in evaluation and on the rig alike, as ``ActionMap.hold_neutral``
+is for no sphere at all, so a policy trains in the loop it runs in.
+
+The test is ``sim.geometry.held_clearance`` against the still pose: the same path sampling
+as the held-clearance shaping, from the sphere's seen position and velocity.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.geometry import PartShapes, held_clearance
+from sim.twin import Twin
+
+THREAT_MARGIN_M = 0.05
+"""A sphere whose path passes the still body closer than this, m, is a threat."""
+THREAT_POINTS = 64
+"""Points sampling the path's stretch near the body (about 2 cm apart for the envelope's
+throws: the margin is 5 cm)."""
+
+
+@dataclass(frozen=True)
+class ThreatTest:
+    """The still body's parts (centers (n, 3) m, rotations (n, 3, 3)), its centre (2,) m
+    and horizontal reach m, against which a seen sphere's path is measured."""
+
+    centers: np.ndarray
+    rotations: np.ndarray
+    center: np.ndarray
+    reach: float
+    shapes: PartShapes
+
+    @classmethod
+    def of(cls, twin: Twin) -> ThreatTest:
+        still = twin.still_pose
+        return cls(still.part_centers, still.part_rotations, twin.polygon.center,
+                   twin.reach_xy, twin.shapes)
+
+    def threatens(self, position: np.ndarray, velocity: np.ndarray,
+                  radius: np.ndarray) -> np.ndarray:
+        """Return (k,) bool: the spheres at ``position``, ``velocity`` (k, 3) m, m/s of
+        ``radius`` (k,) m would pass the still body closer than ``THREAT_MARGIN_M``."""
+        k = len(position)
+        pose = (np.broadcast_to(self.centers, (k, *self.centers.shape)),
+                np.broadcast_to(self.rotations, (k, *self.rotations.shape)))
+        gap = held_clearance(position, velocity, radius, self.center, self.reach, pose,
+                             self.shapes, THREAT_POINTS)
+        return gap < THREAT_MARGIN_M
