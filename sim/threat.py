@@ -25,9 +25,10 @@ from sim.twin import Twin
 
 THREAT_MARGIN_M = 0.05
 """A sphere whose path passes the still body closer than this, m, is a threat."""
-THREAT_POINTS = 64
-"""Points sampling the path's stretch near the body (about 2 cm apart for the envelope's
-throws: the margin is 5 cm)."""
+THREAT_POINTS = 32
+"""Points sampling the path's stretch near the body (about 4 cm apart for the envelope's
+throws; the decision agrees with 4,000 points over the whole flight but within 1 cm of the
+margin, tested)."""
 
 
 @dataclass(frozen=True)
