@@ -20,7 +20,8 @@ While no sphere is seen the body holds the neutral pose whatever the policy says
 (``hold_neutral``): in training, in evaluation and on the rig. A policy is a dodge
 controller; trained policies otherwise waited in a turned "ready" pose before the throw and
 stayed leaned after it (a return-to-neutral reward of 0.1/rad did not bring them back
-within 20 deg in 6M steps).
+within 20 deg in 6M steps). Nor does it move for a sphere that will miss: the task and the
+runtime pass ``hold_neutral`` the threat gate's verdict too (``sim.threat``).
 
 ``step_setpoints`` moves servo setpoints toward targets as the servos' own profile
 generator does (Profile Velocity and Profile Acceleration): each setpoint accelerates at
