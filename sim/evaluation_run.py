@@ -96,18 +96,16 @@ def throw_sets(request: EvalRequest, sampler: ThrowSampler, scenarios: tuple[Sce
         sets["paper17"] = scenario_throws(scenarios, sampler)
     if request.throws_file is not None:
         sets[request.throws_file.name] = read_throws(request.throws_file)
-    if request.random:
-        # Throws that hit the still body: a dodge rate over near misses would count
-        # standing still as dodging.
-        hits_only = ThrowSampler(dataclasses.replace(sampler.config, near_miss_fraction=0.0),
-                                 sampler.shapes, sampler.still_pose)
-        sets[f"random{request.random}_seed{request.seed}"] = hits_only.sample_many(
-            np.random.default_rng(request.seed), request.random)
-    if request.near_misses:
-        misses_only = ThrowSampler(dataclasses.replace(sampler.config, near_miss_fraction=1.0),
-                                   sampler.shapes, sampler.still_pose)
-        sets[f"nearmiss{request.near_misses}_seed{request.seed}"] = misses_only.sample_many(
-            np.random.default_rng(request.seed), request.near_misses)
+    # The random throws all hit the still body (a dodge rate over near misses would count
+    # standing still as dodging); the near misses are the sampler's others.
+    for name, count, near_miss_fraction in (("random", request.random, 0.0),
+                                            ("nearmiss", request.near_misses, 1.0)):
+        if count:
+            only = ThrowSampler(dataclasses.replace(sampler.config,
+                                                    near_miss_fraction=near_miss_fraction),
+                                sampler.shapes, sampler.still_pose)
+            sets[f"{name}{count}_seed{request.seed}"] = only.sample_many(
+                np.random.default_rng(request.seed), count)
     for family in dict.fromkeys(request.families):
         assert body is not None
         sets[f"{family}{request.family_n}_seed{request.seed}"] = family_throws(

@@ -212,7 +212,8 @@ def held_clearance(position: np.ndarray, velocity: np.ndarray, radius: np.ndarra
     held as it is (< 0: the sphere would hit it), +inf where it never comes near.
 
     ``position``, ``velocity`` (m, 3) m, m/s the spheres now, ``radius`` (m,) m; ``pose``
-    the parts' centers (m, n, 3) m and rotations (m, n, 3, 3). Only the stretch of the
+    the parts' centers (m, n, 3) m and rotations (m, n, 3, 3), or (n, 3) and (n, 3, 3)
+    for one pose of all (broadcast). Only the stretch of the
     flight within ``reach`` m (plus the radius) horizontally of ``center`` (2,) m, the
     body's middle, and above the floor can touch the body: ``n_points`` points spread
     over it sample it (a coarse measure: it prices poses, it does not decide hits).

@@ -52,9 +52,6 @@ class ThreatTest:
                   radius: np.ndarray) -> np.ndarray:
         """Return (k,) bool: the spheres at ``position``, ``velocity`` (k, 3) m, m/s of
         ``radius`` (k,) m would pass the still body closer than ``THREAT_MARGIN_M``."""
-        k = len(position)
-        pose = (np.broadcast_to(self.centers, (k, *self.centers.shape)),
-                np.broadcast_to(self.rotations, (k, *self.rotations.shape)))
-        gap = held_clearance(position, velocity, radius, self.center, self.reach, pose,
-                             self.shapes, THREAT_POINTS)
+        gap = held_clearance(position, velocity, radius, self.center, self.reach,
+                             (self.centers, self.rotations), self.shapes, THREAT_POINTS)
         return gap < THREAT_MARGIN_M
