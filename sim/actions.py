@@ -25,8 +25,9 @@ runtime pass ``hold_neutral`` the threat gate's verdict too (``sim.threat``).
 
 ``step_setpoints`` moves servo setpoints toward targets as the servos' own profile
 generator does (Profile Velocity and Profile Acceleration): each setpoint accelerates at
-most at its joint's acceleration limit, cruises at most at its speed limit and brakes so as
-to stop on the target, re-planned every step as targets change. It keeps the crouch
+most at its joint's acceleration limit, cruises at most at its profile speed (below the
+joint's speed limit, ``Description.profile_speed``) and brakes so as to stop on the
+target, re-planned every step as targets change. It keeps the crouch
 coordinated: the leg joints share the slowest one's pace, so the legs stay in the
 straight-down crouch even when one joint limits the speed.
 """
@@ -52,7 +53,8 @@ class ActionMap:
     """Maps actions (..., 7) to joint targets (..., n_joints) rad for one description.
 
     ``crouch_pose`` (n,) rad; ``upper_index`` (6,) canonical indices of the waist and neck
-    joints; ``lower``/``upper`` (n,) rad joint limits; ``max_speed`` (n,) rad/s;
+    joints; ``lower``/``upper`` (n,) rad joint limits; ``profile_speed`` (n,) rad/s the
+    setpoints cruise at (``Description.profile_speed``);
     ``max_acceleration`` (n,) rad/s² (inf: unlimited).
     """
 
@@ -61,7 +63,7 @@ class ActionMap:
     upper_index: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    max_speed: np.ndarray
+    profile_speed: np.ndarray
     max_acceleration: np.ndarray
 
     @classmethod
@@ -70,7 +72,7 @@ class ActionMap:
             crouch_pose=np.array(desc.crouch_pose),
             crouch_index=np.nonzero(desc.crouch_pose)[0],
             upper_index=np.array([desc.joint_names.index(n) for n in UPPER_JOINTS]),
-            lower=desc.lower, upper=desc.upper, max_speed=desc.max_speed,
+            lower=desc.lower, upper=desc.upper, profile_speed=desc.profile_speed,
             max_acceleration=desc.max_acceleration,
         )
 
@@ -110,7 +112,7 @@ class ActionMap:
         """Return (setpoints, velocities) (..., n) rad, rad/s after ``dt`` s toward ``target``.
 
         ``setpoint`` (..., n) rad and ``velocity`` (..., n) rad/s are the previous step's.
-        Each joint wants its top speed, or the speed from which it can still brake onto the
+        Each joint wants its profile speed, or the speed from which it can still brake onto the
         target, ``sqrt(2 a |target - setpoint|)``; the crouch joints are slowed to the pace
         of the one that needs longest, so they arrive together; the change of velocity is
         then bounded by ``a dt`` (one common factor for the crouch joints). A step that
@@ -120,7 +122,7 @@ class ActionMap:
         n = self.n_joints
         moved, new_velocity = np.empty((math.prod(lead), n)), np.empty((math.prod(lead), n))
         _step_setpoints(rows(setpoint, lead, 1), rows(velocity, lead, 1),
-                        rows(target, lead, 1), dt, self.max_speed, self.max_acceleration,
+                        rows(target, lead, 1), dt, self.profile_speed, self.max_acceleration,
                         self.is_crouch, self.lower, self.upper, moved, new_velocity)
         return moved.reshape(*lead, n), new_velocity.reshape(*lead, n)
 
@@ -141,7 +143,7 @@ def _targets(action: np.ndarray, crouch_pose: np.ndarray, upper_index: np.ndarra
 
 @numba.njit(cache=True, nogil=True)
 def _step_setpoints(setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarray,
-                    dt: float, max_speed: np.ndarray, accel: np.ndarray, crouch: np.ndarray,
+                    dt: float, profile_speed: np.ndarray, accel: np.ndarray, crouch: np.ndarray,
                     lower: np.ndarray, upper: np.ndarray, moved: np.ndarray,
                     new_velocity: np.ndarray) -> None:
     """Fill ``moved`` and ``new_velocity`` (b, n) for ``ActionMap.step_setpoints`` (its
@@ -153,7 +155,7 @@ def _step_setpoints(setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarr
         for j in range(n):
             delta = target[b, j] - setpoint[b, j]
             braking = 0.0 if delta == 0.0 else np.sqrt(2.0 * accel[j] * abs(delta))
-            speed[j] = min(max_speed[j], braking)
+            speed[j] = min(profile_speed[j], braking)
             if crouch[j] and delta != 0.0:
                 slowest = max(slowest, abs(delta) / speed[j])
         crouch_scale = 1.0

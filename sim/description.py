@@ -104,6 +104,9 @@ class Description:
     ``crouch_pose`` (n_joints,) rad is the pose at full crouch (zero for joints the crouch
     does not move). ``source`` is the file it came from; ``sha256`` hashes that file's bytes
     (policies record it so that the runtime can refuse a policy trained on another rig).
+    ``profile_speed_fraction`` (0, 1] is the servos' Profile Velocity as a fraction of each
+    joint's ``max_speed``: a joint lags its setpoint and then catches up faster than it, so
+    a profile at the limit drives joints past it (``profile_speed``).
     """
 
     name: str
@@ -119,6 +122,7 @@ class Description:
     waist_parent: str
     head: str
     legs: tuple[str, ...]
+    profile_speed_fraction: float = 1.0
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -149,6 +153,12 @@ class Description:
     def max_speed(self) -> np.ndarray:
         """Return the joint speed limits (n_joints,) rad/s."""
         return np.array([j.max_speed for j in self.joints])
+
+    @property
+    def profile_speed(self) -> np.ndarray:
+        """Return the speeds (n_joints,) rad/s the setpoints cruise at: the servos' Profile
+        Velocity, ``profile_speed_fraction`` of ``max_speed``."""
+        return self.max_speed * self.profile_speed_fraction
 
     @property
     def max_acceleration(self) -> np.ndarray:
@@ -355,7 +365,8 @@ class _Parser:
         if not isinstance(raw, dict):
             raise self.fail("top level", "expected a mapping", "see sim/assets/rig.yaml")
         self.check_keys(raw, {"name", "control_period_s", "physics_timestep_s", "crouch_pose_deg",
-                              "feet", "torso", "waist_parent", "head", "legs", "bodies", "joints"},
+                              "feet", "torso", "waist_parent", "head", "legs", "bodies", "joints",
+                              "profile_speed_fraction"},
                         "top level")
         name = self.field(raw, "name", "top level", str)
         control = self.number(raw, "control_period_s", "top level", positive=True)
@@ -398,10 +409,16 @@ class _Parser:
             if leg not in body_names:
                 raise self.fail("legs", f"unknown body {leg!r}", "name the thigh bodies")
         crouch.setflags(write=False)
+        profile = (self.number(raw, "profile_speed_fraction", "top level", positive=True)
+                   if "profile_speed_fraction" in raw else 1.0)
+        if profile > 1.0:
+            raise self.fail("profile_speed_fraction", f"{profile} is above 1",
+                            "give the servos' Profile Velocity as a fraction (0, 1] of max_speed")
         return Description(
             name=name, source=self.path, sha256=sha256, control_period=control,
             physics_timestep=timestep, bodies=tuple(bodies), joints=tuple(joints),
             crouch_pose=crouch, feet=feet, torso=self.body_ref(raw, "torso", body_names),
             waist_parent=self.body_ref(raw, "waist_parent", body_names),
             head=self.body_ref(raw, "head", body_names), legs=legs,
+            profile_speed_fraction=profile,
         )

@@ -422,7 +422,7 @@ class PlannerPolicy:
         self._part_shapes: dict[tuple[int, ...], PartShapes] = {}
         self.last_choice: list[Choice | None] = []
         am = twin.actions
-        self._return_speed = am.max_speed
+        self._return_speed = am.profile_speed
         self._return_accel = am.max_acceleration
 
     # -- the policy ---------------------------------------------------------------------
@@ -742,7 +742,7 @@ class PlannerPolicy:
 
     def _return_steps(self, obs: np.ndarray) -> int:
         """Return the physics steps the servos need to bring the body back to neutral from
-        its pose in ``obs`` (from rest, at their speed and acceleration limits)."""
+        its pose in ``obs`` (from rest, at their profile speed and acceleration limit)."""
         d = np.abs(self._joint_q(obs))
         v, a = self._return_speed, self._return_accel
         with np.errstate(divide="ignore", invalid="ignore"):

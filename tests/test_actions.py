@@ -27,21 +27,21 @@ def _profile(actions: ActionMap, target: np.ndarray, steps: int,
     return np.array(points), np.array(speeds)
 
 
-def test_without_an_acceleration_limit_setpoints_move_at_the_speed_limit(rig: Twin) -> None:
+def test_without_an_acceleration_limit_setpoints_move_at_the_profile_speed(rig: Twin) -> None:
     actions = dataclasses.replace(rig.actions,
                                   max_acceleration=np.full(rig.n_joints, np.inf))
     target = np.zeros(rig.n_joints)
     yaw = rig.desc.joint_names.index("waist_yaw")
     target[yaw] = 0.2
     points, _ = _profile(actions, target, 4)
-    step = rig.desc.max_speed[yaw] * DT  # 0.086 rad
-    np.testing.assert_allclose(points[:, yaw], [0, step, 2 * step, 0.2, 0.2])
+    step = rig.desc.profile_speed[yaw] * DT  # 0.0645 rad: 0.75 of the 4.3 rad/s limit
+    np.testing.assert_allclose(points[:, yaw], [0, step, 2 * step, 3 * step, 0.2])
 
 
 def test_the_profile_accelerates_cruises_and_brakes_onto_the_target(rig: Twin) -> None:
     actions = rig.actions
     yaw = rig.desc.joint_names.index("waist_yaw")
-    accel, top = actions.max_acceleration[yaw], actions.max_speed[yaw]
+    accel, top = actions.max_acceleration[yaw], actions.profile_speed[yaw]
     assert np.isfinite(accel)
     target = np.zeros(rig.n_joints)
     target[yaw] = rig.desc.upper[yaw]
@@ -50,7 +50,7 @@ def test_the_profile_accelerates_cruises_and_brakes_onto_the_target(rig: Twin) -
     landed = points[1:, yaw] == target[yaw]  # the step that lands on the target stops
     assert np.all((np.abs(np.diff(v)) <= accel * DT + 1e-9) | landed)
     assert v.max() == pytest.approx(top)
-    assert np.argmax(v >= top - 1e-9) == int(np.ceil(top / accel / DT))  # 6 steps up
+    assert np.argmax(v >= top - 1e-9) == int(np.ceil(top / accel / DT))  # 5 steps up
     assert points[-1, yaw] == target[yaw] and v[-1] == 0.0
     assert np.all(np.diff(points[:, yaw]) >= 0) and points[:, yaw].max() == target[yaw]
 
@@ -68,10 +68,10 @@ def test_a_reversed_target_brakes_first_and_never_leaves_the_limits(rig: Twin) -
                 rng.random() < 0.5)
         new, new_velocity = actions.step_setpoints(setpoint, velocity, target, DT)
         assert np.all(new >= actions.lower) and np.all(new <= actions.upper)
-        assert np.all(np.abs(new_velocity) <= actions.max_speed + 1e-9)
+        assert np.all(np.abs(new_velocity) <= actions.profile_speed + 1e-9)
         landed = new == target
         assert np.all((np.abs(new_velocity - velocity) <= bound + 1e-9) | landed)
-        assert np.all(np.abs(new - setpoint) <= actions.max_speed * DT + 1e-9)
+        assert np.all(np.abs(new - setpoint) <= actions.profile_speed * DT + 1e-9)
         setpoint, velocity = new, new_velocity
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -79,6 +80,10 @@ def _set_body(raw: dict, name: str, key: str, value: object) -> None:
          r"\(neck_yaw\): unknown field\(s\) gear"),
         (lambda r: r["crouch_pose_deg"].update(left_knee=170),
          r"crouch_pose_deg\.left_knee: 170 deg is outside the joint range"),
+        (lambda r: r.update(profile_speed_fraction=1.2),
+         r"profile_speed_fraction: 1.2 is above 1; give the servos' Profile Velocity"),
+        (lambda r: r.update(profile_speed_fraction=0),
+         r"top level\.profile_speed_fraction: 0.0 must be > 0"),
     ],
 )
 def test_bad_description_names_file_field_and_fix(tmp_path: Path, edit, expected: str) -> None:
@@ -86,6 +91,13 @@ def test_bad_description_names_file_field_and_fix(tmp_path: Path, edit, expected
     with pytest.raises(DescriptionError, match=expected) as info:
         load_description(path)
     assert str(path) in str(info.value)
+
+
+def test_the_profile_speed_is_a_fraction_of_the_limit_one_without_it(tmp_path: Path) -> None:
+    rig = load_description("rig")
+    np.testing.assert_allclose(rig.profile_speed, 0.75 * rig.max_speed)
+    bare = load_description(_mutated(tmp_path, lambda r: r.pop("profile_speed_fraction")))
+    np.testing.assert_allclose(bare.profile_speed, rig.max_speed)
 
 
 def test_missing_file_names_the_choices(tmp_path: Path) -> None:

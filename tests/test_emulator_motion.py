@@ -18,8 +18,10 @@ from hil.emulator.faults import Fault, FaultKind
 from hil.emulator.motion import IdealMotion, profile_step
 from tests.dynamixel_fixtures import ManualClock, emulated_bus, rig_firmware
 
-# left_ankle_pitch (XM540-W270): Profile Velocity 117 units, Profile Acceleration 100.
-V_MAX = 117 * RAD_S_PER_VELOCITY_UNIT
+# left_ankle_pitch (XM540-W270): Profile Velocity 88 units, Profile Acceleration 100,
+# Velocity Limit 117.
+V_MAX = 88 * RAD_S_PER_VELOCITY_UNIT
+V_LIMIT = 117 * RAD_S_PER_VELOCITY_UNIT
 A_MAX = 100 * RAD_S2_PER_ACCELERATION_UNIT
 
 
@@ -50,8 +52,7 @@ def test_profile_accelerates_cruises_and_stops_on_the_goal() -> None:
     clock.advance(ramp / 2)
     early = bus.read_state()
     assert early.velocities[0] == pytest.approx(A_MAX * ramp / 2, rel=0.05)
-    clock.advance(total / 2 - ramp / 2)
-    middle = bus.read_state()
+    middle = ticks(bus, clock, total / 2 - ramp / 2)  # read on, or the watchdog stops it
     assert middle.velocities[0] == pytest.approx(V_MAX, rel=0.02)
     assert 0.1 < middle.positions[0] < 0.4
     assert ticks(bus, clock, total / 2 - 0.02).positions[0] < 0.5
@@ -71,7 +72,7 @@ def test_velocity_limit_caps_an_unlimited_profile() -> None:
     bus.write_goal_positions(goals)
     clock.advance(0.08)
     state = bus.read_state()
-    assert state.positions[0] == pytest.approx(0.08 * V_MAX, abs=0.003)
+    assert state.positions[0] == pytest.approx(0.08 * V_LIMIT, abs=0.003)
 
 
 def test_profile_step_snaps_to_goal_and_handles_unlimited() -> None:

@@ -329,7 +329,8 @@ def _parse_servo(path: Path, index: int, entry: Any, description: Description) -
                 f"{reg.low}..{reg.high}",
             )
         values[key] = value
-    _check_against_twin(fields, values, joint.name, joint.lower, joint.upper, joint.max_speed)
+    _check_against_twin(fields, values, joint.name, joint.lower, joint.upper, joint.max_speed,
+                        description.profile_speed_fraction)
     return ServoConfig(
         joint=joint.name,
         id=servo_id,
@@ -347,6 +348,7 @@ def _check_against_twin(
     lower: float,
     upper: float,
     max_speed: float,
+    profile_fraction: float,
 ) -> None:
     low, high = values["min_position_ticks"], values["max_position_ticks"]
     if low >= high:
@@ -386,4 +388,16 @@ def _check_against_twin(
             f"Profile Velocity {profile} is above the Velocity Limit {velocity} (both x0.229 "
             "rpm): the profile asks for a speed the limit never allows, so the twin's and the "
             f"servo's motions differ; use at most {velocity} (0: up to the limit)",
+        )
+    # The twin's setpoints cruise at the description's profile speed; a servo whose profile
+    # differs moves otherwise than every motion the policy was trained and judged on.
+    twin_profile = round(max_speed * profile_fraction / RAD_S_PER_VELOCITY_UNIT)
+    if profile != twin_profile:
+        raise fields.fail(
+            "profile_velocity",
+            f"Profile Velocity {profile} (x0.229 rpm = {profile * RAD_S_PER_VELOCITY_UNIT:.2f} "
+            f"rad/s) is not the twin's profile speed for {joint!r}, "
+            f"{max_speed * profile_fraction:.2f} rad/s (the description's "
+            f"profile_speed_fraction {profile_fraction:g} of max_speed {max_speed:.2f}); "
+            f"use {twin_profile}",
         )
