@@ -6,13 +6,15 @@ throws:                         # the envelope of a person's throws (docs/throws
   flight_time_s: [0.3, 1.5]     # flat throws to high lobs; the launch velocity follows
   speed_m_s: [1.0, 15.0]        # launch speeds a person's toss stays within
   radius_m: [0.03, 0.12]
-  # Every part but the feet; the upper body two to three times as often (a sphere aimed at
-  # the neck mostly meets the head or the chest first): the waist and neck can take
-  # it out of the way, while the legs, pelvis and lower torso mostly cannot leave a path
-  # with the feet fixed (their throws teach where a hit costs least).
+  # Every part; the upper body two to three times as often (a sphere aimed at the neck
+  # mostly meets the head or the chest first): the waist and neck can take it out of the
+  # way, while the legs, pelvis and lower torso mostly cannot leave a path with the feet
+  # fixed (their throws teach where a hit costs least, and the feet's that a throw no
+  # motion escapes must not make the body fall: without them it fell on 14 in 900).
   target_parts: [head, neck, chest, left_shoulder, right_shoulder, abdomen, pelvis,
-                 left_forearm, right_forearm, left_thigh, right_thigh, left_shin, right_shin]
-  part_weights: [2, 2, 3, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1]
+                 left_forearm, right_forearm, left_thigh, right_thigh, left_shin, right_shin,
+                 left_foot, right_foot]
+  part_weights: [2, 2, 3, 3, 3, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1]
   near_miss_fraction: 0.1       # aimed beside the body: must cause no needless motion
   near_miss_m: [0.05, 0.30]     # how far such a throw stays from the still body
   named: {distance_m: [2.0, 3.0], speed_m_s: 5.0, radius_m: 0.05}  # PART:SIDE throws, the paper's 17
