@@ -34,8 +34,8 @@ def test_without_an_acceleration_limit_setpoints_move_at_the_profile_speed(rig: 
     yaw = rig.desc.joint_names.index("waist_yaw")
     target[yaw] = 0.2
     points, _ = _profile(actions, target, 4)
-    step = rig.desc.profile_speed[yaw] * DT  # 0.0645 rad: 0.75 of the 4.3 rad/s limit
-    np.testing.assert_allclose(points[:, yaw], [0, step, 2 * step, 3 * step, 0.2])
+    step = rig.desc.profile_speed[yaw] * DT  # 0.0731 rad: 0.85 of the 4.3 rad/s limit
+    np.testing.assert_allclose(points[:, yaw], [0, step, 2 * step, 0.2, 0.2])
 
 
 def test_the_profile_accelerates_cruises_and_brakes_onto_the_target(rig: Twin) -> None:

@@ -95,7 +95,7 @@ def test_bad_description_names_file_field_and_fix(tmp_path: Path, edit, expected
 
 def test_the_profile_speed_is_a_fraction_of_the_limit_one_without_it(tmp_path: Path) -> None:
     rig = load_description("rig")
-    np.testing.assert_allclose(rig.profile_speed, 0.75 * rig.max_speed)
+    np.testing.assert_allclose(rig.profile_speed, 0.85 * rig.max_speed)
     bare = load_description(_mutated(tmp_path, lambda r: r.pop("profile_speed_fraction")))
     np.testing.assert_allclose(bare.profile_speed, rig.max_speed)
 

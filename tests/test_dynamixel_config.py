@@ -105,8 +105,8 @@ SERVO_CASES = [
      "profile_velocity: Profile Velocity 121 is above the Velocity Limit 120"),
     (_set(6, profile_velocity=180),
      "servo 'waist_yaw' (id 7): profile_velocity: Profile Velocity 180 (x0.229 rpm = 4.32 "
-     "rad/s) is not the twin's profile speed for 'waist_yaw', 3.22 rad/s (the description's "
-     "profile_speed_fraction 0.75 of max_speed 4.30); use 134"),
+     "rad/s) is not the twin's profile speed for 'waist_yaw', 3.65 rad/s (the description's "
+     "profile_speed_fraction 0.85 of max_speed 4.30); use 152"),
     (_set(0, profile_velocity=0), "profile_velocity: Profile Velocity 0 (x0.229 rpm = 0.00"),
 ]
 

@@ -116,9 +116,9 @@ def test_operating_mode_changes_only_with_torque_off_and_only_to_a_mode_the_mode
 def test_a_mode_change_resets_the_profile_and_goal_pwm(rig: Rig) -> None:
     port, ph, chain, _ = rig
     servo = chain.servo(KNEE)
-    assert servo.get(Reg.PROFILE_VELOCITY) == 88  # rig_servos.yaml
+    assert servo.get(Reg.PROFILE_VELOCITY) == 99  # rig_servos.yaml
     ok(ph.write1ByteTxRx(port, KNEE, OPERATING_MODE, OperatingMode.POSITION))  # no change
-    assert servo.get(Reg.PROFILE_VELOCITY) == 88  # rig_servos.yaml
+    assert servo.get(Reg.PROFILE_VELOCITY) == 99  # rig_servos.yaml
     ok(ph.write2ByteTxRx(port, KNEE, GOAL_PWM, 100))
     to_mode(rig, KNEE, OperatingMode.VELOCITY)
     assert ph.read4ByteTxRx(port, KNEE, PROFILE_VELOCITY)[0] == 0

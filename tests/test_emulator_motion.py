@@ -18,9 +18,9 @@ from hil.emulator.faults import Fault, FaultKind
 from hil.emulator.motion import IdealMotion, profile_step
 from tests.dynamixel_fixtures import ManualClock, emulated_bus, rig_firmware
 
-# left_ankle_pitch (XM540-W270): Profile Velocity 88 units, Profile Acceleration 100,
+# left_ankle_pitch (XM540-W270): Profile Velocity 99 units, Profile Acceleration 100,
 # Velocity Limit 117.
-V_MAX = 88 * RAD_S_PER_VELOCITY_UNIT
+V_MAX = 99 * RAD_S_PER_VELOCITY_UNIT
 V_LIMIT = 117 * RAD_S_PER_VELOCITY_UNIT
 A_MAX = 100 * RAD_S2_PER_ACCELERATION_UNIT
 

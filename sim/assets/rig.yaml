@@ -7,9 +7,10 @@ name: rig
 control_period_s: 0.02      # policy step (50 Hz)
 physics_timestep_s: 0.01    # 2 physics steps per control step
 # The servos' Profile Velocity, as a fraction of each joint's max_speed_rad_s: a joint lags
-# its setpoint and then catches up faster than it, so at 1.0 dodges peaked at 1.25x the
-# limit with 11% of ticks over it; at 0.75 at 0.98x and none (sim/assets/README.md).
-profile_speed_fraction: 0.75
+# its setpoint and then catches up faster than it, so at 1.0 dodges had 11% of their ticks
+# over the limit; at 0.85 0.1%, and balance still holds for a damped servo, which at 0.75-0.8
+# it did not (sim/assets/README.md).
+profile_speed_fraction: 0.85
 crouch_pose_deg:            # joint angles at full crouch (action crouch = 1)
   left_ankle_pitch: 50
   left_knee: 100
