@@ -3,6 +3,7 @@
     python tools/bench_train.py [--description rig] [--steps 200000] [--repeats 3]
                                 [--json OUT.json]
     python tools/bench_train.py --threads [--steps 50000] [--json OUT.json]
+    python tools/bench_train.py --rsl-rl [--steps 200000] [--repeats 3] [--json OUT.json]
 
 Trains the same PPO (the shipped training config, with its randomisation) for ``--steps``
 steps over ``DodgeVecEnv`` (one ``mujoco.batch`` for all simulations) and a quarter as
@@ -15,6 +16,11 @@ faster twin could reach; and what one minibatch of the updates costs in the netw
 minibatch. ``--json`` writes ``ppo_steps_per_s``, ``sb3_dummy_steps_per_s``,
 ``ppo_over_sb3_dummy`` and the runs. Figures and the machine are in docs/training.md.
 
+``--rsl-rl`` adds a third learner to the interleaved runs: rsl-rl's PPO (``rsl-rl-lib``, the
+legged-robot community's PPO for batched simulation; ``pip install ".[bench]"``) over the
+same ``DodgeVecEnv``, with the same rollout, minibatches, epochs, network and thread counts;
+``--json`` then also writes ``rsl_rl_steps_per_s``.
+
 ``--threads`` measures instead the batched PPO with 1 and 2 PyTorch threads for the
 updates and 1 and 2 MuJoCo threads for the physics, each on a quiet machine and beside a
 CPU-bound process it starts (a lab PC's other job), interleaved; ``--json`` then writes
@@ -24,7 +30,9 @@ CPU-bound process it starts (a lab PC's other job), interleaved; ``--json`` then
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import io
 import itertools
 import json
 import math
@@ -87,6 +95,70 @@ def rate(env: Any, config: TrainConfig, steps: int) -> tuple[float, float, float
         config.n_steps * env.num_envs / config.batch_size)
     return ((model.num_timesteps - start) / wall, timer.seconds, updates,
             1e3 * updates / minibatches)
+
+
+class RslRlEnv:
+    """``DodgeVecEnv`` as rsl-rl's ``VecEnv``: torch tensors in and out, the observations in
+    one group ("policy") that actor and critic share, time-outs apart from terminations."""
+
+    def __init__(self, env: DodgeVecEnv) -> None:
+        self.env = env
+        self.num_envs = env.num_envs
+        self.num_actions = int(env.action_space.shape[0])
+        self.max_episode_length = 10_000  # episodes end themselves; rsl-rl only reads it
+        self.episode_length_buf = torch.zeros(env.num_envs, dtype=torch.long)
+        self.device = "cpu"
+        self.cfg: dict[str, Any] = {}
+        self._obs = self._group(env.reset())
+
+    @staticmethod
+    def _group(obs: Any) -> Any:
+        from tensordict import TensorDict
+        return TensorDict({"policy": torch.as_tensor(obs, dtype=torch.float32)},
+                          batch_size=[len(obs)])
+
+    def get_observations(self) -> Any:
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[Any, torch.Tensor, torch.Tensor, dict]:
+        obs, rewards, dones, infos = self.env.step(actions.clamp(-1.0, 1.0).numpy())
+        self._obs = self._group(obs)
+        time_outs = torch.tensor([bool(info.get("TimeLimit.truncated")) for info in infos])
+        return (self._obs, torch.as_tensor(rewards), torch.as_tensor(dones, dtype=torch.long),
+                {"time_outs": time_outs})
+
+
+def rsl_rl_rate(env: DodgeVecEnv, config: TrainConfig, steps: int) -> float:
+    """Train rsl-rl's PPO for at least ``steps`` steps (whole rollouts) after one warm-up
+    rollout, with SB3's settings of ``config`` (rollout length, minibatch count, epochs,
+    network, initial std; observations normalised as VecNormalize does, rewards not);
+    return its steps/s."""
+    from rsl_rl.runners import OnPolicyRunner
+
+    wrapped = RslRlEnv(env)
+    model = {"class_name": "MLPModel", "hidden_dims": list(config.net_arch),
+             "activation": "tanh", "obs_normalization": True}
+    cfg = {
+        "num_steps_per_env": config.n_steps, "save_interval": 10**9,
+        "obs_groups": {"actor": ["policy"], "critic": ["policy"]},
+        "algorithm": {
+            "class_name": "PPO", "num_learning_epochs": config.n_epochs,
+            "num_mini_batches": max(1, config.n_steps * env.num_envs // config.batch_size),
+            "clip_param": config.clip_range, "gamma": config.gamma, "lam": config.gae_lambda,
+            "value_loss_coef": config.vf_coef, "entropy_coef": config.ent_coef,
+            "learning_rate": config.learning_rate, "max_grad_norm": config.max_grad_norm,
+            "schedule": "fixed"},
+        "actor": {**model, "distribution_cfg": {
+            "class_name": "GaussianDistribution", "init_std": math.exp(config.log_std_init)}},
+        "critic": model,
+    }
+    with contextlib.redirect_stdout(io.StringIO()):  # its printout of the models
+        runner = OnPolicyRunner(wrapped, cfg, log_dir=None, device="cpu")
+    runner.learn(1)  # warm-up
+    iterations = math.ceil(steps / (config.n_steps * env.num_envs))
+    t0 = time.perf_counter()
+    runner.learn(iterations)
+    return iterations * config.n_steps * env.num_envs / (time.perf_counter() - t0)
 
 
 def minibatch_ms(env: Any, config: TrainConfig, repeats: int = 50) -> tuple[float, float]:
@@ -164,6 +236,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", action="store_true",
                         help="the thread matrix, quiet and beside a CPU-bound process")
+    parser.add_argument("--rsl-rl", action="store_true",
+                        help="also rsl-rl's PPO over the same batched env (the bench extra)")
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     config = TrainConfig.load(args.description)
@@ -185,6 +259,8 @@ def main() -> None:
           f"{platform.python_version()}; {config.n_envs} envs, minibatch {config.batch_size}, "
           f"{args.repeats} interleaved runs; load average {load_before:.2f}")
     runs: dict[str, list[float]] = {"ppo": [], "sb3_dummy": []}
+    if args.rsl_rl:
+        runs["rsl_rl"] = []
     for _ in range(args.repeats):
         batched = DodgeVecEnv(config.n_envs, args.description, nthread=config.nthread,
                               variation=config.randomization)
@@ -198,6 +274,11 @@ def main() -> None:
         slow, *_ = rate(dummy, config, max(args.steps // 4, config.n_steps * DUMMY_ENVS))
         runs["sb3_dummy"].append(slow)
         print(f"DummyVecEnv of {DUMMY_ENVS} DodgeEnv: {slow:>9,.0f} steps/s")
+        if args.rsl_rl:
+            runs["rsl_rl"].append(rsl_rl_rate(
+                DodgeVecEnv(config.n_envs, args.description, nthread=config.nthread,
+                            variation=config.randomization), config, args.steps))
+            print(f"rsl-rl PPO, batched DodgeVecEnv: {runs['rsl_rl'][-1]:>9,.0f} steps/s")
     forward, update = minibatch_ms(batched, config)
     print(f"one minibatch of {config.batch_size}: {update:.1f} ms for the network's forward, "
           f"backward and Adam step ({forward:.1f} ms forward)")
@@ -205,10 +286,15 @@ def main() -> None:
     load_after = os.getloadavg()[0]
     print(f"medians: PPO {ppo:,.0f} steps/s, over DummyVecEnv {dummy_rate:,.0f} steps/s: "
           f"{ppo / dummy_rate:.1f}x; load average {load_after:.2f} after")
+    extra = {}
+    if args.rsl_rl:
+        extra["rsl_rl_steps_per_s"] = statistics.median(runs["rsl_rl"])
+        print(f"median rsl-rl PPO {extra['rsl_rl_steps_per_s']:,.0f} steps/s, "
+              f"{extra['rsl_rl_steps_per_s'] / ppo:.2f}x SB3's over the same env")
     if args.json:
         args.json.write_text(json.dumps({
             "ppo_steps_per_s": ppo, "sb3_dummy_steps_per_s": dummy_rate,
-            "ppo_over_sb3_dummy": ppo / dummy_rate, "runs": runs,
+            "ppo_over_sb3_dummy": ppo / dummy_rate, **extra, "runs": runs,
             "load_average": [load_before, load_after],
             "machine": f"{platform.machine()}, {os.cpu_count()} CPUs"}, indent=2) + "\n")
 
