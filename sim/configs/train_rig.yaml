@@ -27,7 +27,9 @@ randomization:
   tracker_hz: [30, 120]
   tracker_noise_mm: [0, 20]
   dropout: [0, 0.1]
-  damping_scale: [0.7, 2.0]
+  # Past the x2 that the robustness matrix checks: trained to x2.0, two seeds of 10M steps
+  # fell on 37 and 0 of 200 development throws at x2 (the edge is seen too rarely).
+  damping_scale: [0.7, 2.5]
   kp_scale: [0.7, 1.3]
   mass_scale: [0.8, 1.2]
   armature_scale: [0.8, 1.2]
