@@ -25,7 +25,7 @@ rewards:                        # the paper's terms (sim/rewards.py); two weight
   com_scale: 1.0
   step_weight: 0.25   # the paper's 1 prices the side-shoulder dodge out (hil/policies/MODEL_CARD.md)
   hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall, so falling never pays
-  fall: -10.0         # the paper's -5; cheaper steps let longer dodges risk falls
+  fall: -25.0         # the paper's -5; at -10, seeds that dodged most fell on 8-18% of throws at damping x2
   dodge: 5.0
   near_miss_step_scale: 8.0   # moving for a sphere that would miss anyway is needless
 episode:
