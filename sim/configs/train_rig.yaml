@@ -1,5 +1,5 @@
 # PPO settings for `hil train --description rig` (meanings: sim/train.py, TrainConfig).
-steps: 6000000       # the envelope and the randomisation need more than the 4.5M of before
+steps: 10000000      # the shipped policy's (hil/policies/MODEL_CARD.md): 20 min beside a second run
 n_envs: 256
 nthread: 2
 torch_threads: 1      # 2 gained 6-18% quiet and lost 5.7x beside another job (docs/training.md)
