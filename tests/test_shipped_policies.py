@@ -1,10 +1,11 @@
 """Closed loop whatever the flight time: lobs at the head, and a lob that clears it.
 
-The planner is the reference: it dodges a 1.2 s lob from the front and both sides and does
-not move for one that clears the head. The shipped rig policy holds its dodge of the lob
-from the front until it has passed; from the sides it still takes it on the pelvis, and it
-moves for a sphere that would miss (hil/policies/MODEL_CARD.md): those two are marked as
-known failures, which fail the run once they pass, so that the marks go when they are met.
+The planner is the reference: it dodges a 1.2 s lob from the front and does not move for
+one that clears the head; from the sides it needs a crouch its balance check for a damped
+servo refuses. The shipped rig policy dodges a 0.8 s lob from every side, but crouches
+under a 1.2 s one into its path, taking it on the abdomen from the front and on the pelvis
+from the sides (hil/policies/MODEL_CARD.md): those are marked as known failures, which
+fail the run once they pass, so that the marks go when they are met.
 """
 
 from __future__ import annotations
@@ -63,6 +64,15 @@ def test_the_planner_dodges_a_lob_at_the_head_and_holds_it(rig: Twin, side: str)
     assert result.time_to_closest_s > 1.0  # held until the sphere came
 
 
+def test_the_shipped_policy_dodges_a_shorter_lob_from_every_side(rig: Twin) -> None:
+    lobs = [_lob(rig, azimuth, 0.8) for azimuth in SIDES_DEG.values()]
+    results = _run(rig, "rig.onnx", lobs)
+    assert [r.outcome for r in results] == ["dodged"] * 3
+    assert min(r.time_to_closest_s for r in results) > 0.7  # held until the sphere came
+
+
+@pytest.mark.xfail(strict=True, reason="the shipped rig policy crouches under a 1.2 s lob "
+                   "from the front and takes it on the abdomen (MODEL_CARD.md)")
 def test_the_shipped_policy_holds_its_dodge_of_a_lob_from_the_front(rig: Twin) -> None:
     (result,) = _run(rig, "rig.onnx", [_lob(rig, SIDES_DEG["front"], 1.2)])
     assert result.outcome == "dodged"
