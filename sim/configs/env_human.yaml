@@ -21,9 +21,9 @@ rewards:                        # the paper's (sim/rewards.py)
   torso_scale: 1.0
   neck_scale: 0.5
   com_scale: 1.0
-  step_weight: 1.0
-  hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall (-5), so falling never pays
-  fall: -5.0
+  step_weight: 0.25   # as the rig's (trial): the paper's 1 prices a held crouch above a dodge
+  hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall, so falling never pays
+  fall: -25.0         # as the rig's (trial): the paper's -5
   dodge: 5.0
   near_miss_step_scale: 8.0   # moving for a sphere that would miss anyway is needless
 episode:
