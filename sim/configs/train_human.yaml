@@ -1,5 +1,5 @@
 # PPO settings for `hil train --description human` (meanings: sim/train.py, TrainConfig).
-steps: 6000000
+steps: 10000000      # the shipped policy's (hil/policies/MODEL_CARD.md)
 n_envs: 256
 nthread: 2
 torch_threads: 1      # 2 gained 6-18% quiet and lost 5.7x beside another job (docs/training.md)
@@ -15,9 +15,10 @@ ent_coef: 0.01
 vf_coef: 0.5
 max_grad_norm: 0.5
 net_arch: [128, 128]
-log_std_init: -1.0
+log_std_init: -2.0    # as the rig's: a narrow start keeps what the demonstrations taught
 norm_reward: true
 checkpoint_every: 500000
+demo_throws: 600      # held-pose demonstrations, as the rig's
 # The rig as it really is, drawn per episode (sim/perturbation.py; why these ranges:
 # docs/training.md, "The rig as it really is").
 randomization:
