@@ -16,14 +16,14 @@ throws:                         # the envelope of a person's throws (docs/throws
   near_miss_fraction: 0.1       # aimed beside the body: must cause no needless motion
   near_miss_m: [0.05, 0.30]     # how far such a throw stays from the still body
   named: {distance_m: [3.0, 5.0], speed_m_s: 8.5, radius_m: 0.10}  # PART:SIDE throws, the paper's 17
-rewards:                        # the paper's (sim/rewards.py)
+rewards:                        # the paper's terms (sim/rewards.py); two weights are the rig's
   crouch_scale: 3.0
   torso_scale: 1.0
   neck_scale: 0.5
   com_scale: 1.0
-  step_weight: 0.25   # as the rig's (trial): the paper's 1 prices a held crouch above a dodge
+  step_weight: 0.25   # as the rig's: the paper's 1 prices a held crouch above a dodge
   hit_per_rank: 1.0   # head -5 .. feet -1: never worse than a fall, so falling never pays
-  fall: -25.0         # as the rig's (trial): the paper's -5
+  fall: -25.0         # as the rig's: the paper's -5 let the policy before fall on 4% of throws
   dodge: 5.0
   near_miss_step_scale: 8.0   # moving for a sphere that would miss anyway is needless
 episode:
