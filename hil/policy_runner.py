@@ -221,8 +221,9 @@ class PolicyRunner:
         # As in training: with no sphere seen, or none that threatens, the body holds
         # neutral, whatever the policy says; but a policy emitting NaN/inf is held and
         # stops the run, sphere or not.
+        acting = bool(obs[_VISIBLE] > 0.5 and self.engaged)
         if np.isfinite(action).all() and np.isfinite(targets).all():
-            targets = self.twin.actions.hold_neutral(
-                targets, np.asarray(obs[_VISIBLE] > 0.5 and self.engaged))
-        desired, _ = self.twin.actions.step_setpoints(last_command, last_velocity, targets, dt)
+            targets = self.twin.actions.hold_neutral(targets, np.asarray(acting))
+        desired, _ = self.twin.actions.step_setpoints(last_command, last_velocity, targets, dt,
+                                                      returning=np.asarray(not acting))
         return Decision(obs, action, targets, desired, pose)

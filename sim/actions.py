@@ -27,9 +27,11 @@ runtime pass ``hold_neutral`` the threat gate's verdict too (``sim.threat``).
 generator does (Profile Velocity and Profile Acceleration): each setpoint accelerates at
 most at its joint's acceleration limit, cruises at most at its profile speed (below the
 joint's speed limit, ``Description.profile_speed``) and brakes so as to stop on the
-target, re-planned every step as targets change. It keeps the crouch
-coordinated: the leg joints share the slowest one's pace, so the legs stay in the
-straight-down crouch even when one joint limits the speed.
+target, re-planned every step as targets change. While the body holds neutral
+(``returning``) they cruise at the slower ``return_speed``: the whole body coming back at
+once from a dodge swings the waist past its speed limit (``sim/assets/README.md``). It
+keeps the crouch coordinated: the leg joints share the slowest one's pace, so the legs stay
+in the straight-down crouch even when one joint limits the speed.
 """
 
 from __future__ import annotations
@@ -54,7 +56,8 @@ class ActionMap:
 
     ``crouch_pose`` (n,) rad; ``upper_index`` (6,) canonical indices of the waist and neck
     joints; ``lower``/``upper`` (n,) rad joint limits; ``profile_speed`` (n,) rad/s the
-    setpoints cruise at (``Description.profile_speed``);
+    setpoints cruise at (``Description.profile_speed``); ``return_speed`` (n,) rad/s the
+    speed they return to neutral at (``Description.return_speed``);
     ``max_acceleration`` (n,) rad/s² (inf: unlimited).
     """
 
@@ -64,6 +67,7 @@ class ActionMap:
     lower: np.ndarray
     upper: np.ndarray
     profile_speed: np.ndarray
+    return_speed: np.ndarray
     max_acceleration: np.ndarray
 
     @classmethod
@@ -73,7 +77,7 @@ class ActionMap:
             crouch_index=np.nonzero(desc.crouch_pose)[0],
             upper_index=np.array([desc.joint_names.index(n) for n in UPPER_JOINTS]),
             lower=desc.lower, upper=desc.upper, profile_speed=desc.profile_speed,
-            max_acceleration=desc.max_acceleration,
+            return_speed=desc.return_speed, max_acceleration=desc.max_acceleration,
         )
 
     @property
@@ -108,11 +112,14 @@ class ActionMap:
         return np.where(np.asarray(sphere_seen, dtype=bool)[..., None], targets, 0.0)
 
     def step_setpoints(self, setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarray,
-                       dt: float) -> tuple[np.ndarray, np.ndarray]:
+                       dt: float, returning: np.ndarray | bool = False
+                       ) -> tuple[np.ndarray, np.ndarray]:
         """Return (setpoints, velocities) (..., n) rad, rad/s after ``dt`` s toward ``target``.
 
-        ``setpoint`` (..., n) rad and ``velocity`` (..., n) rad/s are the previous step's.
-        Each joint wants its profile speed, or the speed from which it can still brake onto the
+        ``setpoint`` (..., n) rad and ``velocity`` (..., n) rad/s are the previous step's;
+        ``returning`` (...,) bool marks the rows whose target is the neutral hold
+        (``hold_neutral``). Each joint wants its profile speed (its return speed where
+        returning), or the speed from which it can still brake onto the
         target, ``sqrt(2 a |target - setpoint|)``; the crouch joints are slowed to the pace
         of the one that needs longest, so they arrive together; the change of velocity is
         then bounded by ``a dt`` (one common factor for the crouch joints). A step that
@@ -121,8 +128,10 @@ class ActionMap:
         lead = np.broadcast_shapes(setpoint.shape, velocity.shape, target.shape)[:-1]
         n = self.n_joints
         moved, new_velocity = np.empty((math.prod(lead), n)), np.empty((math.prod(lead), n))
+        cruise = np.where(np.broadcast_to(returning, lead)[..., None], self.return_speed,
+                          self.profile_speed)
         _step_setpoints(rows(setpoint, lead, 1), rows(velocity, lead, 1),
-                        rows(target, lead, 1), dt, self.profile_speed, self.max_acceleration,
+                        rows(target, lead, 1), dt, rows(cruise, lead, 1), self.max_acceleration,
                         self.is_crouch, self.lower, self.upper, moved, new_velocity)
         return moved.reshape(*lead, n), new_velocity.reshape(*lead, n)
 
@@ -143,11 +152,12 @@ def _targets(action: np.ndarray, crouch_pose: np.ndarray, upper_index: np.ndarra
 
 @numba.njit(cache=True, nogil=True)
 def _step_setpoints(setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarray,
-                    dt: float, profile_speed: np.ndarray, accel: np.ndarray, crouch: np.ndarray,
+                    dt: float, cruise: np.ndarray, accel: np.ndarray, crouch: np.ndarray,
                     lower: np.ndarray, upper: np.ndarray, moved: np.ndarray,
                     new_velocity: np.ndarray) -> None:
     """Fill ``moved`` and ``new_velocity`` (b, n) for ``ActionMap.step_setpoints`` (its
-    arguments one row per simulation; ``crouch`` (n,) bool marks the crouch joints)."""
+    arguments one row per simulation, ``cruise`` (b, n) each row's cruise speeds;
+    ``crouch`` (n,) bool marks the crouch joints)."""
     n = setpoint.shape[1]
     speed, scale = np.empty(n), np.empty(n)
     for b in range(setpoint.shape[0]):
@@ -155,7 +165,7 @@ def _step_setpoints(setpoint: np.ndarray, velocity: np.ndarray, target: np.ndarr
         for j in range(n):
             delta = target[b, j] - setpoint[b, j]
             braking = 0.0 if delta == 0.0 else np.sqrt(2.0 * accel[j] * abs(delta))
-            speed[j] = min(profile_speed[j], braking)
+            speed[j] = min(cruise[b, j], braking)
             if crouch[j] and delta != 0.0:
                 slowest = max(slowest, abs(delta) / speed[j])
         crouch_scale = 1.0

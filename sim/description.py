@@ -107,6 +107,9 @@ class Description:
     ``profile_speed_fraction`` (0, 1] is the servos' Profile Velocity as a fraction of each
     joint's ``max_speed``: a joint lags its setpoint and then catches up faster than it, so
     a profile at the limit drives joints past it (``profile_speed``).
+    ``return_speed_fraction`` (0, 1] is the speed, as a fraction of ``max_speed``, at which
+    the setpoints bring the waist and neck back to neutral when the body holds neutral: all
+    joints returning at once swing the waist past its limit (``return_speed``).
     """
 
     name: str
@@ -123,6 +126,7 @@ class Description:
     head: str
     legs: tuple[str, ...]
     profile_speed_fraction: float = 1.0
+    return_speed_fraction: float = 1.0
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -159,6 +163,15 @@ class Description:
         """Return the speeds (n_joints,) rad/s the setpoints cruise at: the servos' Profile
         Velocity, ``profile_speed_fraction`` of ``max_speed``."""
         return self.max_speed * self.profile_speed_fraction
+
+    @property
+    def return_speed(self) -> np.ndarray:
+        """Return the speeds (n_joints,) rad/s the setpoints return to neutral at: for the
+        joints outside the crouch ``return_speed_fraction`` of ``max_speed`` (at most the
+        profile speed), for the crouch's the profile speed (a crouch coming up lifts the
+        body against gravity, and a full one must still be back within a second)."""
+        fraction = min(self.return_speed_fraction, self.profile_speed_fraction)
+        return np.where(self.crouch_pose != 0, self.profile_speed, self.max_speed * fraction)
 
     @property
     def max_acceleration(self) -> np.ndarray:
@@ -236,6 +249,13 @@ class _Parser:
             raise self.fail(f"{where}.{key}", f"{value} is not finite", "give a finite number")
         if positive and value <= 0:
             raise self.fail(f"{where}.{key}", f"{value} must be > 0", "give a positive value")
+        return value
+
+    def fraction(self, raw: dict[str, Any], key: str, fix: str) -> float:
+        """Return the optional top-level fraction ``key`` in (0, 1], 1 when absent."""
+        value = self.number(raw, key, "top level", positive=True) if key in raw else 1.0
+        if value > 1.0:
+            raise self.fail(key, f"{value} is above 1", fix)
         return value
 
     def vector(self, mapping: Any, key: str, where: str) -> tuple[float, float, float]:
@@ -366,7 +386,7 @@ class _Parser:
             raise self.fail("top level", "expected a mapping", "see sim/assets/rig.yaml")
         self.check_keys(raw, {"name", "control_period_s", "physics_timestep_s", "crouch_pose_deg",
                               "feet", "torso", "waist_parent", "head", "legs", "bodies", "joints",
-                              "profile_speed_fraction"},
+                              "profile_speed_fraction", "return_speed_fraction"},
                         "top level")
         name = self.field(raw, "name", "top level", str)
         control = self.number(raw, "control_period_s", "top level", positive=True)
@@ -409,16 +429,17 @@ class _Parser:
             if leg not in body_names:
                 raise self.fail("legs", f"unknown body {leg!r}", "name the thigh bodies")
         crouch.setflags(write=False)
-        profile = (self.number(raw, "profile_speed_fraction", "top level", positive=True)
-                   if "profile_speed_fraction" in raw else 1.0)
-        if profile > 1.0:
-            raise self.fail("profile_speed_fraction", f"{profile} is above 1",
-                            "give the servos' Profile Velocity as a fraction (0, 1] of max_speed")
+        profile = self.fraction(raw, "profile_speed_fraction",
+                                "give the servos' Profile Velocity as a fraction (0, 1] of "
+                                "max_speed")
+        back = self.fraction(raw, "return_speed_fraction",
+                             "give the speed of the return to neutral as a fraction (0, 1] of "
+                             "max_speed")
         return Description(
             name=name, source=self.path, sha256=sha256, control_period=control,
             physics_timestep=timestep, bodies=tuple(bodies), joints=tuple(joints),
             crouch_pose=crouch, feet=feet, torso=self.body_ref(raw, "torso", body_names),
             waist_parent=self.body_ref(raw, "waist_parent", body_names),
             head=self.body_ref(raw, "head", body_names), legs=legs,
-            profile_speed_fraction=profile,
+            profile_speed_fraction=profile, return_speed_fraction=back,
         )

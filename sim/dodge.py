@@ -121,6 +121,8 @@ class DodgeTask:
         self.delay = np.zeros(n, dtype=int)
         self.target_history = np.zeros((n, bounds.action_delay_ticks + 1, twin.n_joints))
         """The last targets (n, max delay + 1, n_joints) rad, the newest at ``step_count``."""
+        self.hold_history = np.ones(self.target_history.shape[:2], dtype=bool)
+        """Whether each of those targets was the neutral hold (n, max delay + 1)."""
         self.servo_lag = np.zeros(n, dtype=int)
         """Physics steps (n,) each simulation's motors follow their setpoints late."""
         self.commanded: np.ndarray | None = None
@@ -248,6 +250,7 @@ class DodgeTask:
                              f"{self.dt * 1000:g} ms tick; add action_delay_ticks for whole "
                              "ticks")
         self.target_history[i] = 0.0
+        self.hold_history[i] = True
         if self.timestep is not None:
             self.jitter[i] = 1 + rng.uniform(-1, 1, self.max_steps + 1) * (
                 p.jitter_ms / 1000 / self.dt)
@@ -326,19 +329,22 @@ class DodgeTask:
         twin, n = self.twin, self.n
         flying = self._flying()
         self._engage(flying)
-        targets = twin.actions.hold_neutral(twin.actions.targets(action),
-                                            flying & self.engaged)
+        acting = flying & self.engaged
+        targets = twin.actions.hold_neutral(twin.actions.targets(action), acting)
+        holding = ~acting
         if self.target_history.shape[1] > 1:  # the servos get the targets of delay ticks ago
             depth = self.target_history.shape[1]
             rows = np.arange(n)
             self.target_history[rows, self.step_count % depth] = targets
+            self.hold_history[rows, self.step_count % depth] = holding
             targets = self.target_history[rows, (self.step_count - self.delay) % depth]
+            holding = self.hold_history[rows, (self.step_count - self.delay) % depth]
         if self.timestep is not None:
             tick = np.minimum(self.step_count, self.max_steps)
             self.timestep[:] = self.h * self.jitter[np.arange(n), tick]
         start = self.act if self.commanded is None else self.commanded
         setpoint, self.setpoint_vel = twin.actions.step_setpoints(
-            start, self.setpoint_vel, targets, self.dt)
+            start, self.setpoint_vel, targets, self.dt, returning=holding)
         ctrl = (setpoint - start) / self.dt
         if self.commanded is None:
             self.ctrl[:] = ctrl

@@ -221,8 +221,10 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
     root = twin.root_body
     on_step(pose, subtree_com[:, root])
     for step in range(round(duration_s / dt)):
-        goal = np.where((step * dt < release_s)[:, None], targets, 0.0)
-        setpoint, velocity = twin.actions.step_setpoints(act, velocity, goal, dt)
+        released = step * dt >= release_s
+        goal = np.where(released[:, None], 0.0, targets)
+        setpoint, velocity = twin.actions.step_setpoints(act, velocity, goal, dt,
+                                                         returning=released)
         ctrl[:] = (setpoint - act) / dt
         park()
         for _ in range(substeps):
@@ -421,9 +423,6 @@ class PlannerPolicy:
         choices, the pass)."""
         self._part_shapes: dict[tuple[int, ...], PartShapes] = {}
         self.last_choice: list[Choice | None] = []
-        am = twin.actions
-        self._return_speed = am.profile_speed
-        self._return_accel = am.max_acceleration
 
     # -- the policy ---------------------------------------------------------------------
 
@@ -742,9 +741,10 @@ class PlannerPolicy:
 
     def _return_steps(self, obs: np.ndarray) -> int:
         """Return the physics steps the servos need to bring the body back to neutral from
-        its pose in ``obs`` (from rest, at their profile speed and acceleration limit)."""
+        its pose in ``obs`` (from rest, at their profile speed and acceleration limit: the
+        planner still acts, so not at the slower ``ActionMap.return_speed`` of the hold)."""
         d = np.abs(self._joint_q(obs))
-        v, a = self._return_speed, self._return_accel
+        v, a = self.twin.actions.profile_speed, self.twin.actions.max_acceleration
         with np.errstate(divide="ignore", invalid="ignore"):
             t = np.where(d < v * v / a, 2 * np.sqrt(d / a), d / v + v / a)
         return math.ceil(float(np.nanmax(t, initial=0.0)) / self.candidates.step_s)

@@ -38,6 +38,23 @@ def test_without_an_acceleration_limit_setpoints_move_at_the_profile_speed(rig: 
     np.testing.assert_allclose(points[:, yaw], [0, step, 2 * step, 0.2, 0.2])
 
 
+def test_returning_rows_cruise_at_the_return_speed_the_others_at_the_profile(rig: Twin) -> None:
+    actions = dataclasses.replace(rig.actions,
+                                  max_acceleration=np.full(rig.n_joints, np.inf))
+    yaw = rig.desc.joint_names.index("waist_yaw")
+    start = np.zeros((2, rig.n_joints))
+    start[:, yaw] = 1.0
+    start[:, actions.crouch_index] = actions.crouch_pose[actions.crouch_index]
+    moved, velocity = actions.step_setpoints(start, np.zeros_like(start),
+                                             np.zeros(rig.n_joints), DT,
+                                             returning=np.array([False, True]))
+    # Row 0 is a dodge toward neutral, row 1 the hold: only the hold's waist comes back slower.
+    np.testing.assert_allclose(velocity[:, yaw], [-actions.profile_speed[yaw],
+                                                  -actions.return_speed[yaw]])
+    assert actions.return_speed[yaw] < actions.profile_speed[yaw]
+    np.testing.assert_allclose(moved[0, actions.crouch_index], moved[1, actions.crouch_index])
+
+
 def test_the_profile_accelerates_cruises_and_brakes_onto_the_target(rig: Twin) -> None:
     actions = rig.actions
     yaw = rig.desc.joint_names.index("waist_yaw")

@@ -84,6 +84,8 @@ def _set_body(raw: dict, name: str, key: str, value: object) -> None:
          r"profile_speed_fraction: 1.2 is above 1; give the servos' Profile Velocity"),
         (lambda r: r.update(profile_speed_fraction=0),
          r"top level\.profile_speed_fraction: 0.0 must be > 0"),
+        (lambda r: r.update(return_speed_fraction=1.5),
+         r"return_speed_fraction: 1.5 is above 1; give the speed of the return to neutral"),
     ],
 )
 def test_bad_description_names_file_field_and_fix(tmp_path: Path, edit, expected: str) -> None:
@@ -98,6 +100,18 @@ def test_the_profile_speed_is_a_fraction_of_the_limit_one_without_it(tmp_path: P
     np.testing.assert_allclose(rig.profile_speed, 0.85 * rig.max_speed)
     bare = load_description(_mutated(tmp_path, lambda r: r.pop("profile_speed_fraction")))
     np.testing.assert_allclose(bare.profile_speed, rig.max_speed)
+
+
+def test_the_waist_and_neck_return_slower_the_crouch_at_its_profile(tmp_path: Path) -> None:
+    rig = load_description("rig")
+    crouch = rig.crouch_pose != 0
+    np.testing.assert_allclose(rig.return_speed[~crouch], 0.6 * rig.max_speed[~crouch])
+    np.testing.assert_allclose(rig.return_speed[crouch], rig.profile_speed[crouch])
+    # Without the key the return is the profile; it is never faster than the profile.
+    bare = load_description(_mutated(tmp_path, lambda r: r.pop("return_speed_fraction")))
+    np.testing.assert_allclose(bare.return_speed, rig.profile_speed)
+    fast = load_description(_mutated(tmp_path, lambda r: r.update(return_speed_fraction=1)))
+    np.testing.assert_allclose(fast.return_speed, rig.profile_speed)
 
 
 def test_missing_file_names_the_choices(tmp_path: Path) -> None:

@@ -60,3 +60,18 @@ def test_a_baseline_policy_gets_its_targets_from_the_action_map(rig: Twin) -> No
     decision = runner.decide(state, estimate, np.zeros(12), np.zeros(12), 0.02)
     assert decision.action[0] == 1.0  # a frontal sphere: full crouch
     np.testing.assert_array_equal(decision.targets, rig.actions.targets(decision.action))
+
+
+def test_with_no_sphere_the_waist_comes_back_at_the_return_speed(rig: Twin) -> None:
+    # The runtime's return to neutral is the twin's: a turned waist, still turning back
+    # at the profile speed, brakes to the slower return speed once no sphere is seen.
+    runner = PolicyRunner(load_policy("reflex", rig.desc), rig, 0.05)
+    yaw = rig.desc.joint_names.index("waist_yaw")
+    last, velocity = np.zeros(12), np.zeros(12)
+    last[yaw], velocity[yaw] = 1.0, -rig.actions.profile_speed[yaw]
+    state = JointState(last, velocity, np.zeros(12, bool))
+    decision = runner.decide(state, None, last, velocity, 0.02)
+    step = (decision.desired[yaw] - last[yaw]) / 0.02
+    accel = rig.actions.max_acceleration[yaw] * 0.02
+    assert step == pytest.approx(-rig.actions.profile_speed[yaw] + accel)
+    assert -rig.actions.profile_speed[yaw] < step < -rig.actions.return_speed[yaw]

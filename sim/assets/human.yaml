@@ -8,6 +8,12 @@
 name: human
 control_period_s: 0.02
 physics_timestep_s: 0.01
+# The joints' setpoints cruise at 0.85 of max_speed_rad_s, and the waist and neck come back
+# to neutral at 0.6 of it: with the setpoints at the limit, a joint that lags them catches up
+# faster, and dodges had 8-14% of their ticks over a limit, peaking at 1.7 of it
+# (sim/assets/README.md).
+profile_speed_fraction: 0.85
+return_speed_fraction: 0.6
 crouch_pose_deg:
   left_ankle_pitch: 30
   left_knee: 60

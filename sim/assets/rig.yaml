@@ -11,6 +11,11 @@ physics_timestep_s: 0.01    # 2 physics steps per control step
 # over the limit; at 0.85 0.1%, and balance still holds for a damped servo, which at 0.75-0.8
 # it did not (sim/assets/README.md).
 profile_speed_fraction: 0.85
+# The speed the waist and neck come back to neutral at once the body holds neutral, as a
+# fraction of max_speed_rad_s (the crouch comes up at its profile speed): all joints coming
+# back at the profile's 0.85 swung the waist yaw to 1.4 of its limit as the waist unbent;
+# at 0.6 1.13, and every dodge is back within 1 s (sim/assets/README.md).
+return_speed_fraction: 0.6
 crouch_pose_deg:            # joint angles at full crouch (action crouch = 1)
   left_ankle_pitch: 50
   left_knee: 100
