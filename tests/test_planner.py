@@ -137,3 +137,18 @@ def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
     first = planner.decisions[0][0]
     assert abs(first.radius_m - radius) < 0.005  # read off the leaning body, not the still one
     assert first.reason in ("dodge", "best effort")
+
+
+def test_a_held_best_effort_is_kept_until_some_candidate_clears(planner: PlannerPolicy) -> None:
+    n = len(planner.candidates.actions)
+    allowed, steps = np.ones(n, dtype=bool), np.array([10])
+    clearance = np.full(n, -0.05)
+    clearance[[3, 7]] = -0.01, 0.02  # 7 comes closest to clearing (by 3 cm more), none clears
+    assert planner._choose(clearance, allowed, 0.05, 5, None, steps).candidate == 7
+    kept = planner._choose(clearance, allowed, 0.05, 5, 3, steps)
+    assert (kept.candidate, kept.reason) == (3, "best effort")
+    allowed[3] = False  # struck off (it would fall): the closest to clearing instead
+    assert planner._choose(clearance, allowed, 0.05, 5, 3, steps).candidate == 7
+    allowed[3], clearance[9] = True, planner.choose_margin_m + 0.01  # one clears: take it
+    dodge = planner._choose(clearance, allowed, 0.05, 5, 3, steps)
+    assert (dodge.candidate, dodge.reason) == (9, "dodge")
