@@ -55,7 +55,6 @@ real rig, whose servos differ from the twin's and whose tracker is noisy.
 
 from __future__ import annotations
 
-import copy
 import itertools
 import math
 from collections.abc import Callable
@@ -70,6 +69,7 @@ from sim.config import load_config
 from sim.description import Description
 from sim.geometry import BOX, CAPSULE, GRAVITY, PartShapes, part_distances
 from sim.observation import OBSERVATION_NAMES, PASS_HORIZON_S
+from sim.perturbation import Perturbation, TwinChanges
 from sim.rewards import RewardBodies, equation1, step_alphas
 from sim.twin import BodyPose, Twin
 
@@ -80,7 +80,7 @@ LEVELS = (-1.0, 0.0, 1.0)
 """Action levels of each waist and neck joint in the candidate grid (their limits, neutral)."""
 CROUCH_LEVELS = (0.0, 0.5, 1.0)
 """Crouch levels of the candidate grid. The half crouch keeps some dodges a damped servo
-cannot balance in full (``BALANCE_DAMPING_SCALES``): with it the planner dodged 33.0% of
+cannot balance in full (``BALANCE_VARIANTS``): with it the planner dodged 33.0% of
 the development throws, without it 30.3%."""
 CHOOSE_MARGIN_M = 0.03
 """A candidate (the still body included) must clear the predicted path by this to be chosen:
@@ -119,11 +119,15 @@ RETURN_S = 0.6
 RELEASE_WINDOW_S = 0.15
 """The release times checked are those this close to the sphere's leaving the body's
 reach: the task lets go at its pass, which is about then."""
-BALANCE_DAMPING_SCALES = (2.0,)
-"""Joint damping, as multiples of the twin's, that every balance check also holds for: a
-warm or low-voltage servo's back-EMF (the top of training's randomisation). Under twice
-the damping the legs lag behind the waist, and the crouch with a full waist pitch that
-balanced in the twin fell in 26 of 64 development throws."""
+AS_DESCRIBED = Perturbation()
+"""The twin as its description builds it (no change)."""
+BALANCE_VARIANTS = (Perturbation(damping_scale=2.0), Perturbation(mass_scale=1.2))
+"""Changes of the twin that every balance check also holds for (each alone; the tops of
+training's randomisation). Twice the damping: a warm or low-voltage servo's back-EMF;
+under it the legs lag behind the waist, and the crouch with a full waist pitch that
+balanced in the twin fell in 26 of 64 development throws. A body 20% heavier: a rig
+heavier than its description; under it the human's planner fell in 9 of 200 development
+throws, in none with this check (42.5% dodged clean either way)."""
 TRAVEL_COST_PER_RAD = 0.001
 """Effort per radian of joint travel (breaks ties between poses of equal step price)."""
 
@@ -182,24 +186,23 @@ class Candidates:
 
 def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s: float,
              on_step: Callable[[Callable[[], BodyPose], np.ndarray], None],
-             nthread: int = 1, damping_scale: float = 1.0) -> None:
+             nthread: int = 1, variant: Perturbation = AS_DESCRIBED) -> None:
     """Hold ``targets`` (k, n_joints) rad from the still pose in the twin, each simulation
     until its ``release_s`` (k,) s and then neutral, for ``duration_s``; call ``on_step``
     after every physics step with a function that returns the poses and with the CoMs
     (k, 3) m.
 
     The setpoints move as in ``sim.dodge.DodgeTask.step`` (the servos' profile), one
-    simulation per row on a ``mujoco.batch.Batch``; the sphere stays parked. The joints'
-    damping is ``damping_scale`` times the twin's.
+    simulation per row on a ``mujoco.batch.Batch``; the sphere stays parked. The twin's
+    servos and body are changed by ``variant`` (``sim.perturbation.TwinChanges``).
     """
     k = len(targets)
     desc = twin.desc
     dt, substeps = desc.control_period, desc.n_substeps
-    model = twin.model
-    if damping_scale != 1.0:
-        model = copy.deepcopy(model)
-        model.dof_damping[twin.joint_dof] *= damping_scale
-    b = mjbatch.Batch(model, k, nthread=nthread, persistent=True)
+    b = mjbatch.Batch(twin.model, k, nthread=nthread, persistent=True)
+    changes = TwinChanges(twin, b, variant)
+    for i in range(k):
+        changes.apply(i, variant)
     qpos, qvel, act, ctrl = b.bind("qpos"), b.bind("qvel"), b.bind("act"), b.bind("ctrl")
     geom_xpos, geom_xmat = b.bind("geom_xpos"), b.bind("geom_xmat")
     xmat, subtree_com = b.bind("xmat"), b.bind("subtree_com")
@@ -252,11 +255,11 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
 
     _rollout(twin, targets, np.full(len(targets), np.inf), duration_s, record, nthread)
     least = np.stack(margins, axis=1).min(axis=1)
-    for scale in BALANCE_DAMPING_SCALES:  # the balance must hold for a damped servo too
+    for variant in BALANCE_VARIANTS:  # the balance must hold for a changed twin too
         margins.clear()
         _rollout(twin, targets, np.full(len(targets), np.inf), duration_s,
                  lambda get_pose, com: margins.append(twin.polygon.signed_margin(com[:, :2])),
-                 nthread, damping_scale=scale)
+                 nthread, variant)
         least = np.minimum(least, np.stack(margins, axis=1).min(axis=1))
     c = np.stack(centers, axis=1)
     r = np.stack(rotations, axis=1)
@@ -274,14 +277,14 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
 
 def release_margins(twin: Twin, action: np.ndarray, release_s: np.ndarray = RELEASE_S,
                     return_s: float = RETURN_S,
-                    damping_scales: tuple[float, ...] = (1.0, *BALANCE_DAMPING_SCALES)
+                    variants: tuple[Perturbation, ...] = (AS_DESCRIBED, *BALANCE_VARIANTS)
                     ) -> np.ndarray:
     """Return (k,) m the CoM's least margin in the support polygon when ``action`` (7,) is
     held from the still pose and let go at each of ``release_s`` (k,) s, followed
     ``return_s`` s on the way back to neutral: the task brings the body back once the
     sphere has passed, and a return begun while a deep crouch still goes down can tip it
     over (the human's, let go 0.25-0.5 s into a full crouch with the waist pitched). The
-    least margin over the twin's servos with each of ``damping_scales``."""
+    least margin over the twin changed by each of ``variants``."""
     release_s = np.asarray(release_s, dtype=float)
     least = np.full(len(release_s), np.inf)
 
@@ -289,9 +292,9 @@ def release_margins(twin: Twin, action: np.ndarray, release_s: np.ndarray = RELE
         np.minimum(least, twin.polygon.signed_margin(com[:, :2]), out=least)
 
     targets = np.repeat(twin.actions.targets(action[None, :]), len(release_s), axis=0)
-    for scale in damping_scales:
+    for variant in variants:
         _rollout(twin, targets, release_s, float(release_s.max()) + return_s, track,
-                 damping_scale=scale)
+                 variant=variant)
     return least
 
 

@@ -106,12 +106,12 @@ def test_demo_explains_each_throw(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None:
-    from sim.planner import release_margins
+    from sim.planner import AS_DESCRIBED, release_margins
 
     # Full crouch, waist pitched back: let go while the crouch still goes down, the return
     # tips the body over; let go once it has settled, it does not.
     pose = np.array([1, 0, -1, 0, 0, 0, 0], dtype=np.float32)
-    early, late = release_margins(human, pose, np.array([0.4, 0.8]), damping_scales=(1.0,))
+    early, late = release_margins(human, pose, np.array([0.4, 0.8]), variants=(AS_DESCRIBED,))
     assert early < 0 < late
     # A servo twice as damped lags on the way back: the settled crouch tips over too, and
     # the planner's check, which holds for both, refuses it either way.

@@ -52,7 +52,7 @@ def test_every_lob_would_hit_the_still_head(rig: Twin) -> None:
 
 _SIDE_LOB = pytest.mark.xfail(strict=True, reason=(
     "the planner refuses a crouch with a full waist pitch, which falls when the servos are "
-    "twice as damped (sim/planner.py, BALANCE_DAMPING_SCALES); a side lob at the head "
+    "twice as damped (sim/planner.py, BALANCE_VARIANTS); a side lob at the head "
     "needs it"))
 
 
