@@ -6,9 +6,11 @@ window of the current track the estimator fits, by least squares per axis,
     y_i = p + v (c_i - c_n) + ½ g (c_i - c_n)²
 
 to the positions ``y_i`` captured at ``c_i = arrival_i - latency_s`` (``c_n`` the newest
-capture), then extrapolates the parabola to ``now``: this is the latency compensation.
-With N samples spread over T seconds and noise σ per axis, the velocity error is about
-σ·sqrt(12 / N) / T (3 mm, 30 samples, 0.3 s: 6 mm/s).
+capture), then extrapolates the parabola to ``now``: this is the latency compensation. The
+fit is ``sim.ballistic.fit_ballistic``, the one the twin's tracker model fits its samples
+with (training and ``hil eval --perturb``). With N samples spread over T seconds and noise
+σ per axis, the velocity error is about σ·sqrt(12 / N) / T (3 mm, 30 samples, 0.3 s: 6
+mm/s).
 
 Tracks: a sample arriving more than ``stale_s`` after the previous one starts a new track.
 A sample further than ``gate_m`` from the current fit's prediction is dropped as a tracker
@@ -28,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.tracker import TrackerSample
+from sim.ballistic import FIT_WINDOW_S, MAX_SAMPLES, MIN_SAMPLES, fit_ballistic
 from sim.geometry import GRAVITY
 
 AHEAD_SLACK_S = 1e-3
@@ -46,9 +49,9 @@ class EstimatorConfig:
     """
 
     latency_s: float = 0.02
-    window_s: float = 0.3
-    max_samples: int = 64
-    min_samples: int = 4
+    window_s: float = FIT_WINDOW_S
+    max_samples: int = MAX_SAMPLES
+    min_samples: int = MIN_SAMPLES
     stale_s: float = 0.15
     gate_m: float = 0.3
     max_speed: float = 40.0
@@ -93,16 +96,10 @@ class _Fit:
 
 
 def _fit(captures: np.ndarray, positions: np.ndarray) -> _Fit:
-    """Least-squares ballistic fit to ``captures`` (N,) s and ``positions`` (N, 3) m."""
-    tau = captures - captures[-1]
-    free = positions - 0.5 * GRAVITY * tau[:, None] ** 2  # remove the known gravity term
-    tau_mean, free_mean = tau.mean(), free.mean(axis=0)
-    d_tau = tau - tau_mean
-    velocity = d_tau @ (free - free_mean) / (d_tau @ d_tau)
-    position = free_mean - velocity * tau_mean
-    residual = free - position - velocity * tau[:, None]
-    return _Fit(float(captures[-1]), position, velocity,
-                float(np.sqrt(np.mean(np.sum(residual**2, axis=1)))))
+    """Least-squares ballistic fit to ``captures`` (N,) s and ``positions`` (N, 3) m
+    (``sim.ballistic.fit_ballistic``, the twin's own)."""
+    position, velocity, rms = fit_ballistic(captures - captures[-1], positions, GRAVITY)
+    return _Fit(float(captures[-1]), position, velocity, rms)
 
 
 class BallisticEstimator:
@@ -123,6 +120,9 @@ class BallisticEstimator:
         self.out_of_gate = 0
         self.ignored = 0
         self.ahead = 0
+        # Compile the fit (or load it from numba's cache) now, not in the first tick that
+        # sees a sphere.
+        _fit(np.array([-0.01, 0.0]), np.zeros((2, 3)))
 
     def reset(self) -> None:
         """Forget the current track."""

@@ -11,8 +11,8 @@ name                unit  what changes
 latency_ms          ms    the sphere is seen this late (the joints are read fresh)
 tracker_hz          Hz    the sphere is sampled at this rate, held between samples
                           (0: its state every control tick)
-tracker_noise_mm    mm    noise (s.d. per axis) of each position sample; the velocity
-                          carries the noise a ballistic fit over 0.3 s leaves
+tracker_noise_mm    mm    noise (s.d. per axis) of each position sample; the sphere is
+                          seen through the runtime's ballistic fit of the samples
 dropout             1     the share of tracker samples lost
 damping_scale       1     joint damping (the servos' back-EMF: warm or low-voltage)
 kp_scale            1     the servos' position gain
@@ -39,10 +39,8 @@ from typing import Any
 import numba
 import numpy as np
 
+from sim.ballistic import FIT_WINDOW_S, MAX_SAMPLES, MIN_SAMPLES, fit_ballistic
 from sim.geometry import GRAVITY
-
-FIT_WINDOW_S = 0.3
-"""The span of tracker samples the runtime's ballistic fit uses (hil.estimator)."""
 
 
 @dataclass(frozen=True)
@@ -198,25 +196,18 @@ def _as_field(name: str, value: float) -> float | int:
     return int(value) if name == "action_delay_ticks" else value
 
 
-def velocity_noise(noise_m: float, rate_hz: float) -> float:
-    """Return the velocity error (m/s, s.d. per axis) a ballistic fit over ``FIT_WINDOW_S``
-    leaves for position noise ``noise_m`` (m) sampled at ``rate_hz``: sigma sqrt(12 / N) / T
-    (the estimator's own reckoning, hil.estimator)."""
-    samples = max(rate_hz * FIT_WINDOW_S, 3.0)
-    return noise_m * math.sqrt(12.0 / samples) / FIT_WINDOW_S
-
-
 class SeenSphere:
     """The sphere as ``n`` policies see it under their perturbations: late, sampled at the
     tracker's rate, noisy, with lost samples (batched; the true state goes in each tick).
 
-    With a tracker rate, each kept sample is the true (late) state plus noise, and between
-    samples the last is carried forward on its ballistic arc, as the runtime's estimator
-    extrapolates its fit to the present; no sphere is seen until ``MIN_SAMPLES`` samples of
-    the throw have arrived (the estimator's ``min_samples``).
+    With a tracker rate, each kept sample is the true (late) position plus noise, and the
+    sphere is seen as the runtime's estimator sees it: the ballistic fit
+    (``sim.ballistic.fit_ballistic``) of the samples of the last ``FIT_WINDOW_S`` (at most
+    ``MAX_SAMPLES``), refitted at each sample and carried along its arc between them; no
+    sphere is seen while fewer than ``MIN_SAMPLES`` are in the window. The estimator's
+    latency compensation is left out (the sphere is seen late), as are its gate and its
+    staleness (no tracker glitches are drawn).
     """
-
-    MIN_SAMPLES = 4
 
     def __init__(self, n: int, dt: float, steps: int, bounds: Perturbation) -> None:
         self.n, self.dt, self.steps = n, dt, steps
@@ -227,14 +218,16 @@ class SeenSphere:
         self.vis = np.zeros((n, self.depth), dtype=bool)
         self.latency = np.zeros(n)            # ticks
         self.period = np.zeros(n)             # s between tracker samples; 0: every tick
-        self.noise = np.zeros((n, steps + 1, 6))  # per tick: position (m), velocity (m/s)
+        self.noise = np.zeros((n, steps + 1, 3))  # per tick: a sample's position error, m
+        self.captured_at = np.zeros((n, MAX_SAMPLES))  # the samples in the window: s
+        self.captured = np.zeros((n, MAX_SAMPLES, 3))  # and their positions, m
         self.lost = np.zeros((n, steps + 1), dtype=bool)
         self.tick = np.zeros(n, dtype=int)
         self.next_sample = np.zeros(n)
         self.held_pos = np.zeros((n, 3))
         self.held_vel = np.zeros((n, 3))
         self.held_at = np.zeros(n)
-        self.samples = np.zeros(n, dtype=int)
+        self.samples = np.zeros(n, dtype=int)  # in the window
         self.seen_pos = np.zeros((n, 3))
         self.seen_vel = np.zeros((n, 3))
         self.seen_vis = np.zeros(n, dtype=bool)
@@ -246,9 +239,7 @@ class SeenSphere:
         self.latency[i] = p.latency_ms / 1000 / self.dt
         self.period[i] = 1.0 / p.tracker_hz if p.tracker_hz > 0 else 0.0
         if p.tracker_hz > 0:
-            sigma = p.tracker_noise_mm / 1000
-            scale = np.repeat([sigma, velocity_noise(sigma, p.tracker_hz)], 3)
-            self.noise[i] = rng.normal(size=(self.steps + 1, 6)) * scale
+            self.noise[i] = rng.normal(size=(self.steps + 1, 3)) * (p.tracker_noise_mm / 1000)
             self.lost[i] = rng.random(self.steps + 1) < p.dropout
 
     def forget(self, ids: np.ndarray) -> None:
@@ -263,9 +254,9 @@ class SeenSphere:
         tick, and update what each sees."""
         _push(position, velocity, np.asarray(visible, dtype=np.bool_), self.tick,
               self.latency, self.period, self.noise, self.lost, self.dt, self.steps,
-              self.MIN_SAMPLES, GRAVITY, self.pos, self.vel, self.vis, self.next_sample,
-              self.held_pos, self.held_vel, self.held_at, self.samples, self.seen_pos,
-              self.seen_vel, self.seen_vis)
+              GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
+              self.captured, self.held_pos, self.held_vel, self.held_at, self.samples,
+              self.seen_pos, self.seen_vel, self.seen_vis)
 
     def view(self, ids: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return what simulations ``ids`` see now: position (k, 3) m, velocity (k, 3) m/s,
@@ -276,10 +267,11 @@ class SeenSphere:
 @numba.njit(cache=True, nogil=True)
 def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick: np.ndarray,
           latency: np.ndarray, period: np.ndarray, noise: np.ndarray, lost: np.ndarray,
-          dt: float, steps: int, min_samples: int, gravity: np.ndarray, pos: np.ndarray,
-          vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray, held_pos: np.ndarray,
-          held_vel: np.ndarray, held_at: np.ndarray, samples: np.ndarray,
-          seen_pos: np.ndarray, seen_vel: np.ndarray, seen_vis: np.ndarray) -> None:
+          dt: float, steps: int, gravity: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+          vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
+          captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
+          held_at: np.ndarray, samples: np.ndarray, seen_pos: np.ndarray,
+          seen_vel: np.ndarray, seen_vis: np.ndarray) -> None:
     """Advance ``SeenSphere`` one tick for every simulation (its arrays, in place)."""
     depth = pos.shape[1]
     late_pos, late_vel = np.empty(3), np.empty(3)
@@ -299,13 +291,33 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
         tracked = period[i] > 0
         due = tracked and seen and now + 1e-9 >= next_sample[i]
         t = min(tick[i], steps)
-        kept = due and not lost[i, t]
-        if kept:
+        if due and not lost[i, t]:
+            # The window, as the estimator's: the new sample in, the ones captured before
+            # the window out (and the oldest of a full one).
+            c = samples[i]
+            old = 0
+            while old < c and captured_at[i, old] < now - FIT_WINDOW_S:
+                old += 1
+            old += c - old == MAX_SAMPLES
+            captured_at[i, :c - old] = captured_at[i, old:c].copy()
+            captured[i, :c - old] = captured[i, old:c].copy()
+            c -= old
+            captured_at[i, c] = now
             for a in range(3):
-                held_pos[i, a] = late_pos[a] + noise[i, t, a]
-                held_vel[i, a] = late_vel[a] + noise[i, t, 3 + a]
+                captured[i, c, a] = late_pos[a] + noise[i, t, a]
+            c += 1
+            samples[i] = c
+            if c >= 2:
+                fit_pos, fit_vel, _ = fit_ballistic(captured_at[i, :c] - now, captured[i, :c],
+                                                    gravity)
+                held_pos[i, :] = fit_pos
+                held_vel[i, :] = fit_vel
+            else:  # one sample: where it was, nothing yet of how it moves
+                held_pos[i, :] = captured[i, 0]
+                held_vel[i, :] = 0.0
             held_at[i] = now
-        samples[i] = samples[i] + kept if seen else 0
+        if not seen:
+            samples[i] = 0
         if due:
             next_sample[i] = now + period[i]
         age = now - held_at[i]
@@ -313,7 +325,7 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
             seen_pos[i, a] = (held_pos[i, a] + held_vel[i, a] * age
                               + 0.5 * gravity[a] * age**2) if tracked else late_pos[a]
             seen_vel[i, a] = held_vel[i, a] + gravity[a] * age if tracked else late_vel[a]
-        seen_vis[i] = seen and (not tracked or samples[i] >= min_samples)
+        seen_vis[i] = seen and (not tracked or samples[i] >= MIN_SAMPLES)
         tick[i] += 1
 
 

@@ -83,11 +83,41 @@ def test_a_slow_noisy_tracker_is_seen_after_four_samples_and_carried_between_the
         seen.push((p0 + v0 * t + 0.5 * g * t * t)[None], (v0 + g * t)[None], np.array([True]))
         pos, vel, vis = seen.view(slice(None))
         visible.append(bool(vis[0]))
-        # Without noise, carrying a sample along its arc gives the true state.
-        np.testing.assert_allclose(pos[0], p0 + v0 * t + 0.5 * g * t * t, atol=1e-9)
-        np.testing.assert_allclose(vel[0], v0 + g * t, atol=1e-9)
+        if vis[0]:
+            # Without noise, the fit of the samples carried along its arc is the true state.
+            np.testing.assert_allclose(pos[0], p0 + v0 * t + 0.5 * g * t * t, atol=1e-9)
+            np.testing.assert_allclose(vel[0], v0 + g * t, atol=1e-9)
     # 25 Hz: samples at ticks 0, 2, 4, 6 (every 40 ms); the fourth makes it visible.
     assert visible == [False] * 6 + [True] * 6
+
+
+def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it() -> None:
+    from hil.estimator import BallisticEstimator, EstimatorConfig
+    from hil.tracker import TrackerSample
+    from sim.geometry import GRAVITY
+
+    dt, ticks = 0.02, 30
+    seen = SeenSphere(1, dt, ticks, Perturbation(tracker_hz=50))
+    seen.reset(0, Perturbation(tracker_hz=50, tracker_noise_mm=20), np.random.default_rng(3))
+    estimator = BallisticEstimator(EstimatorConfig(latency_s=0.0))
+    p0, v0 = np.array([3.0, 0.0, 1.0]), np.array([-5.0, 0.0, 2.0])
+    errors = []
+    for k in range(ticks):
+        t = k * dt
+        true_p, true_v = p0 + v0 * t + 0.5 * GRAVITY * t * t, v0 + GRAVITY * t
+        seen.push(true_p[None], true_v[None], np.array([True]))
+        # The same sample (a sample every tick at 50 Hz) reaches the runtime's estimator.
+        estimator.add([TrackerSample(t, true_p + seen.noise[0, k])], now=t)
+        pos, vel, vis = seen.view(slice(None))
+        estimate = estimator.estimate(t)
+        assert bool(vis[0]) == (estimate is not None)
+        if estimate is not None:
+            np.testing.assert_allclose(pos[0], estimate.position, atol=1e-9)
+            np.testing.assert_allclose(vel[0], estimate.velocity, atol=1e-9)
+            errors.append(float(np.abs(vel[0] - true_v).max()))
+    # 20 mm of noise: the velocity is far off at first sight (4 samples over 60 ms) and
+    # comes closer as the window fills (15 samples over 0.3 s).
+    assert errors[0] > 2 * max(errors[-5:])
 
 
 def test_servo_changes_reach_only_their_simulation(rig: Twin) -> None:
