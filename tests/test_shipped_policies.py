@@ -2,10 +2,10 @@
 
 The planner is the reference: it dodges a 1.2 s lob from the front and does not move for
 one that clears the head; from the sides it needs a crouch its balance check for a damped
-servo refuses. The shipped rig policy dodges a 0.8 s lob from every side, but crouches
-under a 1.2 s one into its path, taking it on the abdomen from the front and on the pelvis
-from the sides (hil/policies/MODEL_CARD.md): those are marked as known failures, which
-fail the run once they pass, so that the marks go when they are met.
+servo refuses. The shipped rig policy dodges a 0.8 s lob from every side and a 1.2 s one
+from the front, held until the sphere comes, but crouches under a 1.2 s one from the sides
+into its path and takes it on the pelvis (hil/policies/MODEL_CARD.md): that is marked as a
+known failure, which fails the run once it passes, so that the mark goes when it is met.
 """
 
 from __future__ import annotations
@@ -71,8 +71,6 @@ def test_the_shipped_policy_dodges_a_shorter_lob_from_every_side(rig: Twin) -> N
     assert min(r.time_to_closest_s for r in results) > 0.7  # held until the sphere came
 
 
-@pytest.mark.xfail(strict=True, reason="the shipped rig policy crouches under a 1.2 s lob "
-                   "from the front and takes it on the abdomen (MODEL_CARD.md)")
 def test_the_shipped_policy_holds_its_dodge_of_a_lob_from_the_front(rig: Twin) -> None:
     (result,) = _run(rig, "rig.onnx", [_lob(rig, SIDES_DEG["front"], 1.2)])
     assert result.outcome == "dodged"
