@@ -25,10 +25,10 @@
    candidates are measured cheapest first, a chunk at a time, and the search stops at the
    first chunk with one that clears. Balance counts the way back too: the task returns the
    body to neutral once the sphere has passed, and a return begun while a deep crouch
-   still goes down can tip the human over, so a candidate, when first chosen, is also let
-   go in the twin near the time the sphere will leave the body (``release_margins``, from
-   0.1-0.9 s in 0.1 s steps, each measured once) and is struck off for the throw if
-   that would fall.
+   still goes down can tip the human over, so every candidate is also let go in the twin
+   at 0.1-0.9 s in 0.1 s steps when the candidates are recorded (``release_margins``),
+   and a choice whose release near the time the sphere will leave the body falls is
+   struck off for the throw.
 5. It holds the choice while the sphere flies (checked again every tick with the new
    estimate; a choice that still clears by ``keep_margin_m`` is kept: hysteresis), and
    lets go once the sphere's remaining path no longer comes near the body; with no sphere
@@ -57,6 +57,7 @@ from __future__ import annotations
 
 import itertools
 import math
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -64,6 +65,9 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+import sim.actions
+import sim.perturbation
+from sim import cache
 from sim.actions import ACTION_NAMES
 from sim.config import load_config
 from sim.description import Description
@@ -114,8 +118,10 @@ one that clears, whose cheapest is then the cheapest of all that clear."""
 RELEASE_S = np.round(np.arange(0.1, 1.0, 0.1), 2)
 """Times after the choice at which a chosen candidate's balance is also checked on the way
 back to neutral (spheres pass 0.2-1.5 s after the launch; by 1 s every pose has settled)."""
-RETURN_S = 0.6
-"""How long the way back is followed (the human's falls come within 0.3 s of letting go)."""
+RETURN_S = 1.0
+"""How long the way back is followed. The human's falls in the twin as described come within
+0.3 s of letting go; under twice the damping the way back is slower, and followed for 0.6 s
+only, the rig's planner fell in 2 of 200 development throws at damping x2 (none with 1.0)."""
 RELEASE_WINDOW_S = 0.15
 """The release times checked are those this close to the sphere's leaving the body's
 reach: the task lets go at its pass, which is about then."""
@@ -166,7 +172,9 @@ class Candidates:
     polygon over that motion; ``effort`` (c,) the price of holding the pose (0 for the
     neutral candidate, index 0); ``reach_centers``, ``reach_half`` (n_parts, 3) m the box
     each part's centre stays in over every recorded pose and ``reach_bound`` (n_parts,) m
-    how far the part reaches from its centre.
+    how far the part reaches from its centre; ``return_margins`` (c, len(RELEASE_S)) m the
+    CoM's least margin on the way back to neutral when let go at each of ``RELEASE_S``
+    (``release_margins``; -inf for a candidate that does not keep its balance held).
     """
 
     actions: np.ndarray
@@ -178,6 +186,7 @@ class Candidates:
     reach_centers: np.ndarray
     reach_half: np.ndarray
     reach_bound: np.ndarray
+    return_margins: np.ndarray
 
     @property
     def n_steps(self) -> int:
@@ -240,7 +249,8 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
 def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJECTORY_S,
                       nthread: int = 1) -> Candidates:
     """Hold each of ``actions`` (c, 7) from the still pose in the twin; record the motion
-    (``_rollout``) every physics step for ``duration_s``."""
+    (``_rollout``) every physics step for ``duration_s``, and the way back to neutral of
+    each candidate that keeps its balance held (``release_margins``)."""
     targets = twin.actions.targets(actions)
     centers, rotations, margins = [], [], []
     final: list[BodyPose] = []
@@ -272,29 +282,54 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
         min_com_margin=least,
         effort=holding_effort(twin, final[0], targets),
         step_s=twin.desc.control_period / twin.desc.n_substeps,
-        reach_centers=(low + high) / 2, reach_half=(high - low) / 2, reach_bound=bound)
+        reach_centers=(low + high) / 2, reach_half=(high - low) / 2, reach_bound=bound,
+        return_margins=_return_margins(twin, np.asarray(actions), least > 0, nthread))
 
 
-def release_margins(twin: Twin, action: np.ndarray, release_s: np.ndarray = RELEASE_S,
-                    return_s: float = RETURN_S,
-                    variants: tuple[Perturbation, ...] = (AS_DESCRIBED, *BALANCE_VARIANTS)
+def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, nthread: int
                     ) -> np.ndarray:
-    """Return (k,) m the CoM's least margin in the support polygon when ``action`` (7,) is
-    held from the still pose and let go at each of ``release_s`` (k,) s, followed
-    ``return_s`` s on the way back to neutral: the task brings the body back once the
-    sphere has passed, and a return begun while a deep crouch still goes down can tip it
+    """Return ``Candidates.return_margins`` for ``actions`` (c, 7), of which those ``held``
+    (c,) keep their balance: ``release_margins`` (20-45 s for the default grid), kept in
+    ``sim.cache`` under the twin's model, the inputs and this code."""
+    key = cache.cache_key(twin.spec.to_xml(), actions.tobytes(), held.tobytes(),
+                          RELEASE_S.tobytes(), repr((RETURN_S, BALANCE_VARIANTS)),
+                          mujoco.__version__,
+                          modules=(sys.modules[__name__], sim.actions, sim.perturbation))
+    shape = (len(actions), len(RELEASE_S))
+    margins = cache.load("planner-returns", key, shape)
+    if margins is None:
+        print(f"planner: letting each of {int(held.sum())} {twin.desc.name} poses go in the twin "
+              f"to check its way back to neutral (once; kept in {cache.cache_dir()})",
+              file=sys.stderr, flush=True)
+        margins = np.full(shape, -np.inf)
+        margins[held] = release_margins(twin, actions[held], nthread=nthread)
+        cache.store("planner-returns", key, margins)
+    return margins
+
+
+def release_margins(twin: Twin, actions: np.ndarray, release_s: np.ndarray = RELEASE_S,
+                    return_s: float = RETURN_S,
+                    variants: tuple[Perturbation, ...] = (AS_DESCRIBED, *BALANCE_VARIANTS),
+                    nthread: int = 1) -> np.ndarray:
+    """Return (c, k) m the CoM's least margin in the support polygon when each of
+    ``actions`` (c, 7) is held from the still pose and let go at each of ``release_s`` (k,)
+    s, followed ``return_s`` s on the way back to neutral: the task brings the body back once
+    the sphere has passed, and a return begun while a deep crouch still goes down can tip it
     over (the human's, let go 0.25-0.5 s into a full crouch with the waist pitched). The
-    least margin over the twin changed by each of ``variants``."""
-    release_s = np.asarray(release_s, dtype=float)
-    least = np.full(len(release_s), np.inf)
+    least margin over the twin changed by each of ``variants``; one batch of c simulations
+    per release time and variant."""
+    targets = twin.actions.targets(np.asarray(actions))
+    least = np.full((len(targets), len(release_s)), np.inf)
+    for j, release in enumerate(np.asarray(release_s, dtype=float)):
+        column = least[:, j]
 
-    def track(get_pose: Callable[[], BodyPose], com: np.ndarray) -> None:
-        np.minimum(least, twin.polygon.signed_margin(com[:, :2]), out=least)
+        def track(get_pose: Callable[[], BodyPose], com: np.ndarray,
+                  column: np.ndarray = column) -> None:
+            np.minimum(column, twin.polygon.signed_margin(com[:, :2]), out=column)
 
-    targets = np.repeat(twin.actions.targets(action[None, :]), len(release_s), axis=0)
-    for variant in variants:
-        _rollout(twin, targets, release_s, float(release_s.max()) + return_s, track,
-                 variant=variant)
+        for variant in variants:
+            _rollout(twin, targets, np.full(len(targets), release), release + return_s,
+                     track, nthread, variant)
     return least
 
 
@@ -303,11 +338,11 @@ _RECORDED: dict[str, Candidates] = {}
 
 def grid_candidates(twin: Twin) -> Candidates:
     """Return ``record_candidates`` of the default ``candidate_grid`` for ``twin``'s
-    description, recorded once per process and description file (the arrays are shared:
-    a planner does not change them)."""
+    description, recorded once per process and description file on two MuJoCo threads
+    (the arrays are shared: a planner does not change them)."""
     key = twin.desc.sha256
     if key not in _RECORDED:
-        _RECORDED[key] = record_candidates(twin, candidate_grid())
+        _RECORDED[key] = record_candidates(twin, candidate_grid(), nthread=2)
     return _RECORDED[key]
 
 
@@ -416,9 +451,6 @@ class PlannerPolicy:
         self._order = np.nonzero(self.balanced)[0][np.argsort(
             self.candidates.effort[self.balanced], kind="stable")]
         self._last_near = -1
-        self._returns: dict[tuple[int, int], float] = {}
-        """The least CoM margin m on the way back to neutral, by (candidate, index into
-        ``RELEASE_S``), measured when first needed."""
         self.neutral_com_z = float(twin.pose(np.zeros(twin.n_joints)).com[2])
         self.default_radius_m = float(load_config(twin.desc.name).throws.radius_m[1])
         self.control_steps = twin.desc.n_substeps
@@ -599,19 +631,13 @@ class PlannerPolicy:
         """Return whether the body keeps its balance on the way back from ``candidate`` if
         let go when the sphere leaves: at the release times within ``RELEASE_WINDOW_S`` of
         the last step of ``steps`` (the path's near the body), the last one if that is
-        later (each candidate's way back from each release time is measured once)."""
+        later (``Candidates.return_margins``)."""
         if candidate == 0:
             return True
         leaves = float(steps.max(initial=0)) * self.candidates.step_s
-        window = [int(j) for j in np.nonzero(np.abs(RELEASE_S - min(leaves, float(
-            RELEASE_S[-1]))) <= RELEASE_WINDOW_S + 1e-9)[0]]
-        missing = [j for j in window if (candidate, j) not in self._returns]
-        if missing:
-            margins = release_margins(self.twin, self.candidates.actions[candidate],
-                                      RELEASE_S[missing])
-            self._returns.update({(candidate, j): float(m)
-                                  for j, m in zip(missing, margins, strict=True)})
-        return min(self._returns[candidate, j] for j in window) > self.balance_margin_m
+        window = np.abs(RELEASE_S - min(leaves, float(RELEASE_S[-1]))) <= RELEASE_WINDOW_S + 1e-9
+        return bool(self.candidates.return_margins[candidate, window].min()
+                    > self.balance_margin_m)
 
     def _evaluate(self, clearance: np.ndarray, allowed: np.ndarray, points: np.ndarray,
                   steps: np.ndarray, radius: float, start: np.ndarray,

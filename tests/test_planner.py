@@ -3,6 +3,8 @@ holds its dodge through a long lob, moves not at all for a throw that misses, an
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -111,11 +113,12 @@ def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None
     # Full crouch, waist pitched back: let go while the crouch still goes down, the return
     # tips the body over; let go once it has settled, it does not.
     pose = np.array([1, 0, -1, 0, 0, 0, 0], dtype=np.float32)
-    early, late = release_margins(human, pose, np.array([0.4, 0.8]), variants=(AS_DESCRIBED,))
+    [[early, late]] = release_margins(human, pose[None], np.array([0.4, 0.8]),
+                                      variants=(AS_DESCRIBED,))
     assert early < 0 < late
     # A servo twice as damped lags on the way back: the settled crouch tips over too, and
     # the planner's check, which holds for both, refuses it either way.
-    assert (release_margins(human, pose, np.array([0.4, 0.8])) < 0).all()
+    assert (release_margins(human, pose[None], np.array([0.4, 0.8])) < 0).all()
 
 
 def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
@@ -152,3 +155,27 @@ def test_a_held_best_effort_is_kept_until_some_candidate_clears(planner: Planner
     allowed[3], clearance[9] = True, planner.choose_margin_m + 0.01  # one clears: take it
     dodge = planner._choose(clearance, allowed, 0.05, 5, 3, steps)
     assert (dodge.candidate, dodge.reason) == (9, "dodge")
+
+
+def test_way_back_is_recorded_once_and_then_read_from_the_cache(
+        rig: Twin, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.planner
+    from sim.planner import RELEASE_S, record_candidates, release_margins
+
+    monkeypatch.setenv("HIL_DODGE_CACHE", str(tmp_path))
+    actions = candidate_grid()[[0, 1, 100, 700]]
+    first = record_candidates(rig, actions)
+    assert first.return_margins.shape == (4, len(RELEASE_S))
+    held = first.min_com_margin > 0
+    np.testing.assert_allclose(first.return_margins[held],
+                               release_margins(rig, actions[held]))
+    assert (first.return_margins[~held] == -np.inf).all()
+
+    def refuse(*args: object, **kwargs: object) -> np.ndarray:
+        raise AssertionError("measured again")
+
+    monkeypatch.setattr(sim.planner, "release_margins", refuse)
+    again = record_candidates(rig, actions)
+    np.testing.assert_array_equal(again.return_margins, first.return_margins)
+    with pytest.raises(AssertionError, match="measured again"):
+        record_candidates(rig, candidate_grid()[[0, 1, 100]])  # other inputs, other key
