@@ -11,7 +11,7 @@ Prints a Markdown report:
   from the no-sphere command, on the sim backend with the UDP feed (the datagram that
   completes the estimator's minimum track; the first ones cannot change anything).
 
-Usage: ``python tools/bench_runtime.py [--policy hil/policies/rig.onnx] [--seconds 10]``.
+Usage: ``python tools/bench_runtime.py [--policy hil/policies/rig.onnx|planner] [--seconds 10]``.
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ from hil.runtime import DEFAULT_POLICY, RunOptions, prepare, run
 from hil.tracker import UdpFeed, encode_datagram
 from sim.description import load_description
 from sim.observation import OBSERVATION_NAMES
-from sim.policy import OnnxPolicy
+from sim.policy import Policy, load_policy
 from sim.twin import Twin
 
 SPHERE_OBS = slice(OBSERVATION_NAMES.index("sphere_visible"), len(OBSERVATION_NAMES))
@@ -51,7 +51,7 @@ def _ms(values: list[float] | np.ndarray, q: float) -> float:
     return float(np.percentile(np.asarray(values), q) * 1000)
 
 
-def bench_inference(policy: OnnxPolicy, twin: Twin, n: int = 5000) -> tuple[float, float]:
+def bench_inference(policy: Policy, twin: Twin, n: int = 5000) -> tuple[float, float]:
     """Return inference p50, p99 in ms over ``n`` single observations of a resting rig."""
     runner = PolicyRunner(policy, twin, 0.05)
     obs, _ = runner.observe(_resting_state(twin), None)
@@ -97,7 +97,7 @@ class _Emulator:
         self.process.wait(timeout=10)
 
 
-def bench_reaction(policy: Path, rate_hz: float, trials: int) -> list[float]:
+def bench_reaction(policy: str, rate_hz: float, trials: int) -> list[float]:
     """Return reaction latencies, s: the track-making datagram's arrival to the first command
     the sphere changed.
 
@@ -156,13 +156,14 @@ def bench_reaction(policy: Path, rate_hz: float, trials: int) -> list[float]:
 def main() -> int:
     """Run the benchmarks and print the report."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--policy", type=Path, default=DEFAULT_POLICY)
+    parser.add_argument("--policy", default=str(DEFAULT_POLICY),
+                        help="ONNX file, 'still', 'reflex' or 'planner'")
     parser.add_argument("--seconds", type=float, default=10.0, help="per loop-rate run")
     parser.add_argument("--trials", type=int, default=30, help="reaction-latency throws")
     args = parser.parse_args()
     desc = load_description("rig")
     twin = Twin(desc)
-    policy = OnnxPolicy(args.policy, desc)
+    policy = load_policy(args.policy, desc)
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}; policy {args.policy}")
     p50, p99 = bench_inference(policy, twin)
