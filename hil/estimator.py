@@ -71,7 +71,8 @@ class SphereEstimate:
 
     ``position`` (3,) m; ``velocity`` (3,) m/s; ``radius`` m (the latest reported) or None;
     ``age_s`` s since the newest capture (how far it was extrapolated); ``n_samples`` used;
-    ``rms_m`` m the fit's residual (about the tracker noise when the model holds).
+    ``rms_m`` m the fit's residual (about the tracker noise when the model holds);
+    ``velocity_sd`` m/s the velocity's standard error per axis (0: exact).
     """
 
     position: np.ndarray
@@ -80,6 +81,7 @@ class SphereEstimate:
     age_s: float
     n_samples: int
     rms_m: float
+    velocity_sd: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -88,6 +90,7 @@ class _Fit:
     position: np.ndarray  # (3,) m at ``reference``
     velocity: np.ndarray  # (3,) m/s at ``reference``
     rms: float
+    velocity_sd: float  # m/s per axis
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         tau = t - self.reference
@@ -98,8 +101,9 @@ class _Fit:
 def _fit(captures: np.ndarray, positions: np.ndarray) -> _Fit:
     """Least-squares ballistic fit to ``captures`` (N,) s and ``positions`` (N, 3) m
     (``sim.ballistic.fit_ballistic``, the twin's own)."""
-    position, velocity, rms = fit_ballistic(captures - captures[-1], positions, GRAVITY)
-    return _Fit(float(captures[-1]), position, velocity, rms)
+    position, velocity, rms, velocity_sd = fit_ballistic(captures - captures[-1], positions,
+                                                         GRAVITY)
+    return _Fit(float(captures[-1]), position, velocity, rms, velocity_sd)
 
 
 class BallisticEstimator:
@@ -188,4 +192,4 @@ class BallisticEstimator:
         position, velocity = self._fit.at(now)
         radius = next((s.radius for s in reversed(self._track) if s.radius is not None), None)
         return SphereEstimate(position, velocity, radius, now - self._fit.reference,
-                              len(self._track), self._fit.rms)
+                              len(self._track), self._fit.rms, self._fit.velocity_sd)

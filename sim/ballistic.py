@@ -28,10 +28,13 @@ MIN_SAMPLES = 4
 
 @numba.njit(cache=True, nogil=True)
 def fit_ballistic(tau: np.ndarray, positions: np.ndarray, gravity: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, float]:
+                  ) -> tuple[np.ndarray, np.ndarray, float, float]:
     """Return the position (3,) m and velocity (3,) m/s at ``tau`` = 0 of the parabola
     under ``gravity`` (3,) m/s² that best fits ``positions`` (N, 3) m captured at ``tau``
-    (N,) s (at least two distinct times), and the RMS of the residual, m."""
+    (N,) s (at least two distinct times), the RMS of the residual, m, and the velocity's
+    standard error per axis, m/s: the noise the residual shows (over its N - 2 degrees of
+    freedom an axis; 0 with two samples) over the root of the times' spread about their
+    mean."""
     n = tau.shape[0]
     free = np.empty((n, 3))
     for k in range(n):  # remove the known gravity term
@@ -50,4 +53,5 @@ def fit_ballistic(tau: np.ndarray, positions: np.ndarray, gravity: np.ndarray
     for k in range(n):
         for a in range(3):
             residual += (free[k, a] - position[a] - velocity[a] * tau[k]) ** 2
-    return position, velocity, float(np.sqrt(residual / n))
+    noise = np.sqrt(residual / (3 * (n - 2))) if n > 2 else 0.0
+    return position, velocity, float(np.sqrt(residual / n)), float(noise / np.sqrt(spread))

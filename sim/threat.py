@@ -11,7 +11,12 @@ broken off). In training, in evaluation and on the rig alike, as ``ActionMap.hol
 is for no sphere at all, so a policy trains in the loop it runs in.
 
 The test is ``sim.geometry.held_clearance`` against the still pose: the same path sampling
-as the held-clearance shaping, from the sphere's seen position and velocity.
+as the held-clearance shaping, from the sphere's seen position and velocity. A tracked
+sphere's velocity is a fit of noisy samples, worst at first sight (4 samples over 30 ms at
+3 mm of noise: about 0.17 m/s, 9 cm at the body 0.5 s later), and the gate, latching on its
+first verdict, took one such estimate of a near miss for a threat: so the path must come
+within the margin less ``THREAT_SPREAD_Z`` standard errors of where it will pass (the
+fit's velocity error times the time until it passes) before the body moves.
 """
 
 from __future__ import annotations
@@ -25,6 +30,12 @@ from sim.twin import Twin
 
 THREAT_MARGIN_M = 0.05
 """A sphere whose path passes the still body closer than this, m, is a threat."""
+THREAT_SPREAD_Z = 2.0
+"""Standard errors of the predicted pass that the margin shrinks by (0: the estimate is
+taken as exact). Chosen on the development sets through `hil run`'s simulated tracker (100
+Hz, 3 mm, 20 ms): of 150 near misses the rig's policy moved for 28% / 13% / 1.3% / 0.7% at
+0 / 1 / 2 / 3, the human's for 33% / - / 4.7% / -, with the same dodges of 300 throws (the
+rig 23.7%, the human 36.0%) and of the clean twin's, which has no spread."""
 THREAT_POINTS = 32
 """Points sampling the path's stretch near the body (about 4 cm apart for the envelope's
 throws; the decision agrees with 4,000 points over the whole flight but within 1 cm of the
@@ -48,10 +59,20 @@ class ThreatTest:
         return cls(still.part_centers, still.part_rotations, twin.polygon.center,
                    twin.reach_xy, twin.shapes)
 
-    def threatens(self, position: np.ndarray, velocity: np.ndarray,
-                  radius: np.ndarray) -> np.ndarray:
+    def threatens(self, position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                  velocity_sd: np.ndarray | float = 0.0) -> np.ndarray:
         """Return (k,) bool: the spheres at ``position``, ``velocity`` (k, 3) m, m/s of
-        ``radius`` (k,) m would pass the still body closer than ``THREAT_MARGIN_M``."""
+        ``radius`` (k,) m would pass the still body closer than ``THREAT_MARGIN_M``, less
+        ``THREAT_SPREAD_Z`` times ``velocity_sd`` (k,) m/s (the estimate's standard error
+        per axis) times the time until the sphere is horizontally nearest the body."""
         gap = held_clearance(position, velocity, radius, self.center, self.reach,
                              (self.centers, self.rotations), self.shapes, THREAT_POINTS)
-        return gap < THREAT_MARGIN_M
+        ahead = self.center - position[:, :2]
+        horizontal = velocity[:, :2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            # s until the sphere is horizontally nearest the body's centre (0 if falling
+            # straight down or past); an unknown spread (one sample: inf) is no threat yet.
+            until = np.nan_to_num(np.maximum((ahead * horizontal).sum(axis=1)
+                                             / (horizontal * horizontal).sum(axis=1), 0.0))
+            spread = THREAT_SPREAD_Z * np.asarray(velocity_sd, dtype=float) * until
+        return gap < THREAT_MARGIN_M - np.where(np.isnan(spread), np.inf, spread)

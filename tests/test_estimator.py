@@ -86,6 +86,29 @@ def test_error_bounds_with_noise_over_many_throws() -> None:
     assert np.median(velocity_errors) < 0.03
 
 
+def test_velocity_standard_error_is_the_fits_own_error_at_first_sight() -> None:
+    """The velocity's standard error the fit reports (4-8 samples, 3 mm, 100 Hz: the first
+    ticks of a track) against the spread of its velocity error over 400 throws."""
+    rng = np.random.default_rng(5)
+    imperfect = TrackerImperfections(rate_hz=100, noise_m=0.003, latency_s=0.02)
+    for duration in (0.06, 0.08):
+        errors, reported = [], []
+        for seed in range(400):
+            throw = random_throw(rng)
+            now, estimate = track(throw, imperfect, EstimatorConfig(latency_s=0.02), seed,
+                                  duration)[-1]
+            assert estimate is not None
+            errors.append(estimate.velocity - true_state(throw, now - 100.0)[1])
+            reported.append(estimate.velocity_sd)
+        # Per axis over the throws; the reported error is noisy itself (few samples), so
+        # its RMS over the throws is compared.
+        measured = float(np.std(np.concatenate(errors)))
+        assert np.sqrt(np.mean(np.square(reported))) == pytest.approx(measured, rel=0.2)
+    noiseless = TrackerImperfections(rate_hz=100, noise_m=0.0, latency_s=0.02)
+    _, exact = track(random_throw(rng), noiseless, EstimatorConfig(latency_s=0.02), 1, 0.1)[-1]
+    assert exact is not None and exact.velocity_sd < 1e-6
+
+
 def test_ignoring_the_latency_costs_its_flight_distance() -> None:
     throw = random_throw(np.random.default_rng(3))
     imperfect = TrackerImperfections(rate_hz=100, noise_m=0.0, latency_s=0.05)

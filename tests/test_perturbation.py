@@ -114,6 +114,8 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it() -> None:
         if estimate is not None:
             np.testing.assert_allclose(pos[0], estimate.position, atol=1e-9)
             np.testing.assert_allclose(vel[0], estimate.velocity, atol=1e-9)
+            assert seen.seen_sd[0] == pytest.approx(estimate.velocity_sd, abs=1e-9)
+            assert estimate.velocity_sd > 0
             errors.append(float(np.abs(vel[0] - true_v).max()))
     # 20 mm of noise: the velocity is far off at first sight (4 samples over 60 ms) and
     # comes closer as the window fills (15 samples over 0.3 s).

@@ -87,3 +87,41 @@ def test_the_runtime_gates_the_policy_the_same_way(rig: Twin) -> None:
     # No sphere seen: disengaged until the next threat.
     runner.decide(state, None, np.zeros(12), np.zeros(12), 0.02)
     assert not runner.engaged
+    # At the torso, but on a fit whose velocity is 1 m/s uncertain: not yet a threat.
+    uncertain = dataclasses.replace(estimate((1.5, 0.0, 1.0)), velocity_sd=1.0)
+    assert not runner.decide(state, uncertain, np.zeros(12), np.zeros(12),
+                             0.02).targets.any()
+    assert not runner.engaged
+
+
+def test_a_noisy_estimate_must_come_closer_to_be_a_threat(rig: Twin) -> None:
+    # Level at chest height, 2 m in front, 5 m/s: 0.4 s until it passes the body.
+    test = ThreatTest.of(rig)
+    chest = rig.still_pose.part_centers[rig.part_index("chest")]
+    velocity = np.array([[-5.0, 0.0, 0.0]])
+    start = chest + np.array([2.0, 0.0, 0.0])
+    radius = np.array([0.05])
+    # Aimed beside the body so that the path passes 3 cm clear: within the margin.
+    offsets = np.linspace(0.0, 0.6, 601)
+    positions = start + offsets[:, None] * np.array([0.0, 1.0, 0.0])
+    gaps = _gap(test, positions, velocity, radius)
+    beside = positions[np.argmin(np.abs(gaps - 0.03))][None]
+    assert test.threatens(beside, velocity, radius)[0]
+    assert test.threatens(beside, velocity, radius, 0.0)[0]
+    # The same estimate with 0.05 m/s of velocity error per axis: 2 standard errors at the
+    # pass (0.4 s) are 4 cm, more than the 2 cm it is inside the margin.
+    assert not test.threatens(beside, velocity, radius, np.array([0.05]))[0]
+    # A sphere at the chest is a threat either way.
+    assert test.threatens(start[None], velocity, radius, np.array([0.05]))[0]
+
+
+def _gap(test: ThreatTest, position: np.ndarray, velocity: np.ndarray,
+             radius: np.ndarray) -> np.ndarray:
+    """The still body's clearance of each path (the gate's own measure), m."""
+    from sim.geometry import held_clearance
+    from sim.threat import THREAT_POINTS
+
+    k = len(position)
+    return held_clearance(position, np.repeat(velocity, k, axis=0), np.repeat(radius, k),
+                          test.center, test.reach, (test.centers, test.rotations),
+                          test.shapes, THREAT_POINTS)
