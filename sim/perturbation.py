@@ -227,13 +227,13 @@ class SeenSphere:
         self.held_pos = np.zeros((n, 3))
         self.held_vel = np.zeros((n, 3))
         self.held_at = np.zeros(n)
-        self.held_sd = np.zeros(n)
         self.samples = np.zeros(n, dtype=int)  # in the window
         self.seen_pos = np.zeros((n, 3))
         self.seen_vel = np.zeros((n, 3))
         self.seen_vis = np.zeros(n, dtype=bool)
         self.seen_sd = np.zeros(n)
-        """(n,) m/s the seen velocity's standard error per axis (the fit's; 0 untracked)."""
+        """(n,) m/s the seen velocity's standard error per axis (the latest fit's; 0
+        untracked)."""
 
     def reset(self, i: int, p: Perturbation, rng: np.random.Generator) -> None:
         """Start simulation ``i``'s episode under ``p``, its noise drawn from ``rng``."""
@@ -241,6 +241,7 @@ class SeenSphere:
         self.tick[i] = 0
         self.latency[i] = p.latency_ms / 1000 / self.dt
         self.period[i] = 1.0 / p.tracker_hz if p.tracker_hz > 0 else 0.0
+        self.seen_sd[i] = 0.0
         if p.tracker_hz > 0:
             self.noise[i] = rng.normal(size=(self.steps + 1, 3)) * (p.tracker_noise_mm / 1000)
             self.lost[i] = rng.random(self.steps + 1) < p.dropout
@@ -258,8 +259,8 @@ class SeenSphere:
         _push(position, velocity, np.asarray(visible, dtype=np.bool_), self.tick,
               self.latency, self.period, self.noise, self.lost, self.dt, self.steps,
               GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
-              self.captured, self.held_pos, self.held_vel, self.held_at, self.held_sd,
-              self.samples, self.seen_pos, self.seen_vel, self.seen_vis, self.seen_sd)
+              self.captured, self.held_pos, self.held_vel, self.held_at, self.samples,
+              self.seen_pos, self.seen_vel, self.seen_vis, self.seen_sd)
 
     def view(self, ids: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return what simulations ``ids`` see now: position (k, 3) m, velocity (k, 3) m/s,
@@ -273,9 +274,8 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
           dt: float, steps: int, gravity: np.ndarray, pos: np.ndarray, vel: np.ndarray,
           vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
           captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
-          held_at: np.ndarray, held_sd: np.ndarray, samples: np.ndarray,
-          seen_pos: np.ndarray, seen_vel: np.ndarray, seen_vis: np.ndarray,
-          seen_sd: np.ndarray) -> None:
+          held_at: np.ndarray, samples: np.ndarray, seen_pos: np.ndarray,
+          seen_vel: np.ndarray, seen_vis: np.ndarray, seen_sd: np.ndarray) -> None:
     """Advance ``SeenSphere`` one tick for every simulation (its arrays, in place)."""
     depth = pos.shape[1]
     late_pos, late_vel = np.empty(3), np.empty(3)
@@ -316,11 +316,11 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
                                                             captured[i, :c], gravity)
                 held_pos[i, :] = fit_pos
                 held_vel[i, :] = fit_vel
-                held_sd[i] = fit_sd
+                seen_sd[i] = fit_sd
             else:  # one sample: where it was, nothing yet of how it moves
                 held_pos[i, :] = captured[i, 0]
                 held_vel[i, :] = 0.0
-                held_sd[i] = np.inf
+                seen_sd[i] = np.inf
             held_at[i] = now
         if not seen:
             samples[i] = 0
@@ -332,7 +332,6 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
                               + 0.5 * gravity[a] * age**2) if tracked else late_pos[a]
             seen_vel[i, a] = held_vel[i, a] + gravity[a] * age if tracked else late_vel[a]
         seen_vis[i] = seen and (not tracked or samples[i] >= MIN_SAMPLES)
-        seen_sd[i] = held_sd[i] if tracked else 0.0
         tick[i] += 1
 
 
