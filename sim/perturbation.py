@@ -200,30 +200,36 @@ class SeenSphere:
     """The sphere as ``n`` policies see it under their perturbations: late, sampled at the
     tracker's rate, noisy, with lost samples (batched; the true state goes in each tick).
 
-    With a tracker rate, each kept sample is the true (late) position plus noise, and the
-    sphere is seen as the runtime's estimator sees it: the ballistic fit
+    With a tracker rate, the tracker samples on its own clock (every ``1 / tracker_hz``
+    from the episode's start, several samples a tick above the control rate), each sample the true
+    position ``latency`` before it arrives (the recorded tick before, carried along its arc)
+    plus noise, and the sphere is seen as the runtime's estimator sees it: the ballistic fit
     (``sim.ballistic.fit_ballistic``) of the samples of the last ``FIT_WINDOW_S`` (at most
-    ``MAX_SAMPLES``), refitted at each sample and carried along its arc between them; no
-    sphere is seen while fewer than ``MIN_SAMPLES`` are in the window. The estimator's
-    latency compensation is left out (the sphere is seen late), as are its gate and its
-    staleness (no tracker glitches are drawn).
+    ``MAX_SAMPLES``), refitted at each tick with new samples and carried along its arc
+    between them; no sphere is seen while fewer than ``MIN_SAMPLES`` are in the window. The
+    estimator's latency compensation is left out (the sphere is seen late), as are its gate
+    and its staleness (no tracker glitches are drawn).
     """
 
     def __init__(self, n: int, dt: float, steps: int, bounds: Perturbation) -> None:
         self.n, self.dt, self.steps = n, dt, steps
         self.active = bounds.latency_ms > 0 or bounds.tracker_hz > 0
-        self.depth = math.ceil(bounds.latency_ms / 1000 / dt) + 2
+        # A tick's samples were captured up to a tick and the latency before it.
+        self.depth = math.ceil(bounds.latency_ms / 1000 / dt) + 3
         self.pos = np.zeros((n, self.depth, 3))
         self.vel = np.zeros((n, self.depth, 3))
         self.vis = np.zeros((n, self.depth), dtype=bool)
-        self.latency = np.zeros(n)            # ticks
-        self.period = np.zeros(n)             # s between tracker samples; 0: every tick
-        self.noise = np.zeros((n, steps + 1, 3))  # per tick: a sample's position error, m
+        self.latency = np.zeros(n)            # s
+        self.rate = np.zeros(n)               # Hz of the tracker; 0: the state every tick
+        per_tick = math.ceil(bounds.tracker_hz * dt - 1e-9) + 1 if bounds.tracker_hz > 0 else 1
+        self.noise = np.zeros((n, (steps + 1) * per_tick, 3))
+        """Per tracker sample of the episode, in order: its position error, m."""
+        self.lost = np.zeros((n, (steps + 1) * per_tick), dtype=bool)
+        self.drawn = np.zeros(n, dtype=int)   # tracker samples taken this episode
         self.captured_at = np.zeros((n, MAX_SAMPLES))  # the samples in the window: s
         self.captured = np.zeros((n, MAX_SAMPLES, 3))  # and their positions, m
-        self.lost = np.zeros((n, steps + 1), dtype=bool)
         self.tick = np.zeros(n, dtype=int)
-        self.next_sample = np.zeros(n)
+        self.next_sample = np.zeros(n, dtype=int)  # the tracker's next sample's number
         self.held_pos = np.zeros((n, 3))
         self.held_vel = np.zeros((n, 3))
         self.held_at = np.zeros(n)
@@ -239,25 +245,26 @@ class SeenSphere:
         """Start simulation ``i``'s episode under ``p``, its noise drawn from ``rng``."""
         self.forget(np.array([i]))
         self.tick[i] = 0
-        self.latency[i] = p.latency_ms / 1000 / self.dt
-        self.period[i] = 1.0 / p.tracker_hz if p.tracker_hz > 0 else 0.0
+        self.drawn[i] = 0
+        self.latency[i] = p.latency_ms / 1000
+        self.rate[i] = p.tracker_hz
         self.seen_sd[i] = 0.0
         if p.tracker_hz > 0:
-            self.noise[i] = rng.normal(size=(self.steps + 1, 3)) * (p.tracker_noise_mm / 1000)
-            self.lost[i] = rng.random(self.steps + 1) < p.dropout
+            count = self.noise.shape[1]
+            self.noise[i] = rng.normal(size=(count, 3)) * (p.tracker_noise_mm / 1000)
+            self.lost[i] = rng.random(count) < p.dropout
 
     def forget(self, ids: np.ndarray) -> None:
         """Make simulations ``ids`` see no sphere from now on, until the next throw."""
         self.vis[ids] = False
         self.seen_vis[ids] = False
         self.samples[ids] = 0
-        self.next_sample[ids] = 0.0
 
     def push(self, position: np.ndarray, velocity: np.ndarray, visible: np.ndarray) -> None:
         """Record every simulation's true sphere state (n, 3) m, m/s, (n,) bool of this
         tick, and update what each sees."""
         _push(position, velocity, np.asarray(visible, dtype=np.bool_), self.tick,
-              self.latency, self.period, self.noise, self.lost, self.dt, self.steps,
+              self.latency, self.rate, self.noise, self.lost, self.drawn, self.dt,
               GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
               self.captured, self.held_pos, self.held_vel, self.held_at, self.samples,
               self.seen_pos, self.seen_vel, self.seen_vis, self.seen_sd)
@@ -269,63 +276,83 @@ class SeenSphere:
 
 
 @numba.njit(cache=True, nogil=True)
+def _state_before(pos: np.ndarray, vel: np.ndarray, vis: np.ndarray, tick: int, dt: float,
+                  back: float, gravity: np.ndarray, out_pos: np.ndarray,
+                  out_vel: np.ndarray) -> bool:
+    """Write one simulation's recorded sphere state ``back`` s before tick ``tick`` into
+    ``out_pos``, ``out_vel`` (3,): the recorded tick at or before it, carried along its arc
+    (exact in free flight); return whether the sphere was there (visible at both recorded
+    ticks around it; slots from before the episode hold no sphere, ``forget``)."""
+    depth = pos.shape[0]
+    ticks_back = max(int(np.ceil(back / dt - 1e-9)), 0)
+    tau = ticks_back * dt - back
+    slot = (tick - ticks_back) % depth
+    for a in range(3):
+        out_pos[a] = pos[slot, a] + vel[slot, a] * tau + 0.5 * gravity[a] * tau * tau
+        out_vel[a] = vel[slot, a] + gravity[a] * tau
+    return vis[slot] and (tau < 1e-9 or vis[(slot + 1) % depth])
+
+
+@numba.njit(cache=True, nogil=True)
 def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick: np.ndarray,
-          latency: np.ndarray, period: np.ndarray, noise: np.ndarray, lost: np.ndarray,
-          dt: float, steps: int, gravity: np.ndarray, pos: np.ndarray, vel: np.ndarray,
-          vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
+          latency: np.ndarray, rate: np.ndarray, noise: np.ndarray, lost: np.ndarray,
+          drawn: np.ndarray, dt: float, gravity: np.ndarray, pos: np.ndarray,
+          vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
           captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
           held_at: np.ndarray, samples: np.ndarray, seen_pos: np.ndarray,
           seen_vel: np.ndarray, seen_vis: np.ndarray, seen_sd: np.ndarray) -> None:
     """Advance ``SeenSphere`` one tick for every simulation (its arrays, in place)."""
     depth = pos.shape[1]
     late_pos, late_vel = np.empty(3), np.empty(3)
+    sample_pos, sample_vel = np.empty(3), np.empty(3)
     for i in range(position.shape[0]):
         newest = tick[i] % depth
         pos[i, newest], vel[i, newest], vis[i, newest] = position[i], velocity[i], visible[i]
-        # The state ``latency`` ticks ago, between the two recorded ticks around it; slots
-        # from before the episode hold no sphere (``forget``).
-        whole = int(np.floor(latency[i]))
-        frac = latency[i] - whole
-        late, later = (tick[i] - whole) % depth, (tick[i] - whole - 1) % depth
-        for a in range(3):
-            late_pos[a] = (1 - frac) * pos[i, late, a] + frac * pos[i, later, a]
-            late_vel[a] = (1 - frac) * vel[i, late, a] + frac * vel[i, later, a]
-        seen = vis[i, late] and (vis[i, later] or frac == 0)
         now = tick[i] * dt
-        tracked = period[i] > 0
-        due = tracked and seen and now + 1e-9 >= next_sample[i]
-        t = min(tick[i], steps)
-        if due and not lost[i, t]:
-            # The window, as the estimator's: the new sample in, the ones captured before
-            # the window out (and the oldest of a full one).
+        seen = _state_before(pos[i], vel[i], vis[i], tick[i], dt, latency[i], gravity,
+                             late_pos, late_vel)
+        tracked = rate[i] > 0
+        if tracked and not seen:  # what the tracker sampled until now held no sphere
+            samples[i] = 0
+            next_sample[i] = int(np.floor(now * rate[i] + 1e-9)) + 1
+        elif tracked:
+            added = False
+            while next_sample[i] / rate[i] <= now + 1e-9:
+                arrived = next_sample[i] / rate[i]
+                next_sample[i] += 1
+                k = min(drawn[i], noise.shape[1] - 1)
+                drawn[i] += 1
+                if lost[i, k] or not _state_before(pos[i], vel[i], vis[i], tick[i], dt,
+                                                   now - arrived + latency[i], gravity,
+                                                   sample_pos, sample_vel):
+                    continue
+                # The window, as the estimator's: the new sample in, the ones captured
+                # before the window out (and the oldest of a full one).
+                c = samples[i]
+                old = 0
+                while old < c and captured_at[i, old] < arrived - FIT_WINDOW_S:
+                    old += 1
+                old += c - old == MAX_SAMPLES
+                captured_at[i, :c - old] = captured_at[i, old:c].copy()
+                captured[i, :c - old] = captured[i, old:c].copy()
+                c -= old
+                captured_at[i, c] = arrived
+                for a in range(3):
+                    captured[i, c, a] = sample_pos[a] + noise[i, k, a]
+                samples[i] = c + 1
+                held_at[i] = arrived
+                added = True
             c = samples[i]
-            old = 0
-            while old < c and captured_at[i, old] < now - FIT_WINDOW_S:
-                old += 1
-            old += c - old == MAX_SAMPLES
-            captured_at[i, :c - old] = captured_at[i, old:c].copy()
-            captured[i, :c - old] = captured[i, old:c].copy()
-            c -= old
-            captured_at[i, c] = now
-            for a in range(3):
-                captured[i, c, a] = late_pos[a] + noise[i, t, a]
-            c += 1
-            samples[i] = c
-            if c >= 2:
-                fit_pos, fit_vel, _, fit_sd = fit_ballistic(captured_at[i, :c] - now,
+            if added and c >= 2:
+                fit_pos, fit_vel, _, fit_sd = fit_ballistic(captured_at[i, :c] - held_at[i],
                                                             captured[i, :c], gravity)
                 held_pos[i, :] = fit_pos
                 held_vel[i, :] = fit_vel
                 seen_sd[i] = fit_sd
-            else:  # one sample: where it was, nothing yet of how it moves
+            elif added:  # one sample: where it was, nothing yet of how it moves
                 held_pos[i, :] = captured[i, 0]
                 held_vel[i, :] = 0.0
                 seen_sd[i] = np.inf
-            held_at[i] = now
-        if not seen:
-            samples[i] = 0
-        if due:
-            next_sample[i] = now + period[i]
         age = now - held_at[i]
         for a in range(3):  # a tracked sphere: its last sample carried along its arc
             seen_pos[i, a] = (held_pos[i, a] + held_vel[i, a] * age

@@ -91,23 +91,45 @@ def test_a_slow_noisy_tracker_is_seen_after_four_samples_and_carried_between_the
     assert visible == [False] * 6 + [True] * 6
 
 
-def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it() -> None:
+@pytest.mark.parametrize("rate_hz, latency_ms", [(50, 0), (100, 20), (30, 30), (120, 10)])
+def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(rate_hz: float,
+                                                                   latency_ms: float) -> None:
+    """At the tracker's own rate, under or over the 50 Hz control rate, late: the twin's
+    view is the runtime estimator's fit of the same samples (told of no latency: the twin
+    leaves its compensation out)."""
     from hil.estimator import BallisticEstimator, EstimatorConfig
     from hil.tracker import TrackerSample
     from sim.geometry import GRAVITY
 
-    dt, ticks = 0.02, 30
-    seen = SeenSphere(1, dt, ticks, Perturbation(tracker_hz=50))
-    seen.reset(0, Perturbation(tracker_hz=50, tracker_noise_mm=20), np.random.default_rng(3))
+    dt, ticks, latency = 0.02, 30, latency_ms / 1000
+    tracker = Perturbation(tracker_hz=rate_hz, tracker_noise_mm=20, latency_ms=latency_ms)
+    seen = SeenSphere(1, dt, ticks, tracker)
+    seen.reset(0, tracker, np.random.default_rng(3))
     estimator = BallisticEstimator(EstimatorConfig(latency_s=0.0))
     p0, v0 = np.array([3.0, 0.0, 1.0]), np.array([-5.0, 0.0, 2.0])
-    errors = []
+
+    def true_state(t: float) -> tuple[np.ndarray, np.ndarray]:
+        return p0 + v0 * t + 0.5 * GRAVITY * t * t, v0 + GRAVITY * t
+
+    errors, drawn, sampled, first = [], 0, 0, 0
     for k in range(ticks):
         t = k * dt
-        true_p, true_v = p0 + v0 * t + 0.5 * GRAVITY * t * t, v0 + GRAVITY * t
+        true_p, true_v = true_state(t)
         seen.push(true_p[None], true_v[None], np.array([True]))
-        # The same sample (a sample every tick at 50 Hz) reaches the runtime's estimator.
-        estimator.add([TrackerSample(t, true_p + seen.noise[0, k])], now=t)
+        # The tracker's samples (number m arrives at m / rate_hz) that arrived since the
+        # last tick, once the sphere is seen (``latency`` after the throw), each its
+        # numbered noise draw; those captured before the throw hold no sphere.
+        last = int(np.floor(t * rate_hz + 1e-9))
+        if t < latency - 1e-9:
+            first = last + 1
+            continue
+        arrivals, first = [m / rate_hz for m in range(first, last + 1)], last + 1
+        for arrived in arrivals:
+            if arrived - latency >= -1e-9:
+                estimator.add([TrackerSample(arrived, true_state(arrived - latency)[0]
+                                             + seen.noise[0, drawn])], now=t)
+                sampled += 1
+            drawn += 1
         pos, vel, vis = seen.view(slice(None))
         estimate = estimator.estimate(t)
         assert bool(vis[0]) == (estimate is not None)
@@ -116,9 +138,11 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it() -> None:
             np.testing.assert_allclose(vel[0], estimate.velocity, atol=1e-9)
             assert seen.seen_sd[0] == pytest.approx(estimate.velocity_sd, abs=1e-9)
             assert estimate.velocity_sd > 0
-            errors.append(float(np.abs(vel[0] - true_v).max()))
-    # 20 mm of noise: the velocity is far off at first sight (4 samples over 60 ms) and
-    # comes closer as the window fills (15 samples over 0.3 s).
+            errors.append(float(np.abs(vel[0] - true_state(t - latency)[1]).max()))
+    # Sampled at the tracker's rate, not the control rate's.
+    assert sampled == pytest.approx(rate_hz * ((ticks - 1) * dt - latency), abs=1.5)
+    # 20 mm of noise: the velocity is far off at first sight (4 samples) and comes closer
+    # as the window fills (0.3 s of samples).
     assert errors[0] > 2 * max(errors[-5:])
 
 
