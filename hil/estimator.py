@@ -72,7 +72,9 @@ class SphereEstimate:
     ``position`` (3,) m; ``velocity`` (3,) m/s; ``radius`` m (the latest reported) or None;
     ``age_s`` s since the newest capture (how far it was extrapolated); ``n_samples`` used;
     ``rms_m`` m the fit's residual (about the tracker noise when the model holds);
-    ``velocity_sd`` m/s the velocity's standard error per axis (0: exact).
+    ``position_sd`` m and ``velocity_sd`` m/s the standard errors per axis of ``position``
+    and ``velocity`` (0: exact); the position's at the newest capture plus the velocity's
+    times ``age_s``, which bounds it (the two errors share their sign along the arc).
     """
 
     position: np.ndarray
@@ -81,6 +83,7 @@ class SphereEstimate:
     age_s: float
     n_samples: int
     rms_m: float
+    position_sd: float = 0.0
     velocity_sd: float = 0.0
 
 
@@ -90,6 +93,7 @@ class _Fit:
     position: np.ndarray  # (3,) m at ``reference``
     velocity: np.ndarray  # (3,) m/s at ``reference``
     rms: float
+    position_sd: float  # m per axis, at ``reference``
     velocity_sd: float  # m/s per axis
 
     def at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -101,9 +105,8 @@ class _Fit:
 def _fit(captures: np.ndarray, positions: np.ndarray) -> _Fit:
     """Least-squares ballistic fit to ``captures`` (N,) s and ``positions`` (N, 3) m
     (``sim.ballistic.fit_ballistic``, the twin's own)."""
-    position, velocity, rms, velocity_sd = fit_ballistic(captures - captures[-1], positions,
-                                                         GRAVITY)
-    return _Fit(float(captures[-1]), position, velocity, rms, velocity_sd)
+    return _Fit(float(captures[-1]), *fit_ballistic(captures - captures[-1], positions,
+                                                     GRAVITY))
 
 
 class BallisticEstimator:
@@ -191,5 +194,6 @@ class BallisticEstimator:
             return None
         position, velocity = self._fit.at(now)
         radius = next((s.radius for s in reversed(self._track) if s.radius is not None), None)
-        return SphereEstimate(position, velocity, radius, now - self._fit.reference,
-                              len(self._track), self._fit.rms, self._fit.velocity_sd)
+        fit, age = self._fit, now - self._fit.reference
+        return SphereEstimate(position, velocity, radius, age, len(self._track), fit.rms,
+                              fit.position_sd + age * fit.velocity_sd, fit.velocity_sd)

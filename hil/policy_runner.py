@@ -124,7 +124,8 @@ class PolicyRunner:
             self.engaged = bool(self.threat.threatens(
                 np.asarray(sphere.position, dtype=float)[None],
                 np.asarray(sphere.velocity, dtype=float)[None],
-                np.asarray(sphere.radius, dtype=float)[None], estimate.velocity_sd)[0])
+                np.asarray(sphere.radius, dtype=float)[None], estimate.position_sd,
+                estimate.velocity_sd)[0])
 
     def infer(self, obs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Return the action (7,) and joint targets (n,) rad for ``obs`` (N_OBS,)."""

@@ -10,7 +10,8 @@ come. Per axis, over samples ``y_i`` captured ``tau_i`` s from the newest (``tau
     y_i = p + v tau_i + ½ g tau_i²
 
 With N samples spread over T seconds and noise sigma per axis, the velocity error is about
-sigma sqrt(12 / N) / T.
+sigma sqrt(12 / N) / T, and the position's at the newest sample about sigma sqrt(4 / N) (the
+fit's centre is T / 2 behind it).
 """
 
 from __future__ import annotations
@@ -28,13 +29,14 @@ MIN_SAMPLES = 4
 
 @numba.njit(cache=True, nogil=True)
 def fit_ballistic(tau: np.ndarray, positions: np.ndarray, gravity: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, float, float]:
+                  ) -> tuple[np.ndarray, np.ndarray, float, float, float]:
     """Return the position (3,) m and velocity (3,) m/s at ``tau`` = 0 of the parabola
     under ``gravity`` (3,) m/s² that best fits ``positions`` (N, 3) m captured at ``tau``
-    (N,) s (at least two distinct times), the RMS of the residual, m, and the velocity's
-    standard error per axis, m/s: the noise the residual shows (over its N - 2 degrees of
-    freedom an axis; 0 with two samples) over the root of the times' spread about their
-    mean."""
+    (N,) s (at least two distinct times), the RMS of the residual, m, and the standard
+    errors per axis of that position, m, and of the velocity, m/s: from the noise the
+    residual shows (over its N - 2 degrees of freedom an axis; 0 with two samples), the
+    velocity's over the root of the times' spread S about their mean, the position's times
+    sqrt(1 / N + mean(tau)² / S)."""
     n = tau.shape[0]
     free = np.empty((n, 3))
     for k in range(n):  # remove the known gravity term
@@ -54,4 +56,6 @@ def fit_ballistic(tau: np.ndarray, positions: np.ndarray, gravity: np.ndarray
         for a in range(3):
             residual += (free[k, a] - position[a] - velocity[a] * tau[k]) ** 2
     noise = np.sqrt(residual / (3 * (n - 2))) if n > 2 else 0.0
-    return position, velocity, float(np.sqrt(residual / n)), float(noise / np.sqrt(spread))
+    return (position, velocity, float(np.sqrt(residual / n)),
+            float(noise * np.sqrt(1.0 / n + tau_mean * tau_mean / spread)),
+            float(noise / np.sqrt(spread)))

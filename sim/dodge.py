@@ -304,13 +304,16 @@ class DodgeTask:
             return
         if self.seen.active:
             position, velocity = self.seen.seen_pos[check], self.seen.seen_vel[check]
-            visible, velocity_sd = self.seen.seen_vis[check], self.seen.seen_sd[check]
+            visible = self.seen.seen_vis[check]
+            position_sd = self.seen.seen_position_sd[check]
+            velocity_sd = self.seen.seen_velocity_sd[check]
         else:
             qa = self.twin.ball_qpos
             position, velocity = self.qpos[check, qa:qa + 3], self._sphere_velocity(check)
-            visible, velocity_sd = np.ones(len(check), dtype=bool), np.zeros(len(check))
-        self.engaged[check] = visible & self.threat.threatens(position, velocity,
-                                                              self.radius[check], velocity_sd)
+            visible = np.ones(len(check), dtype=bool)
+            position_sd = velocity_sd = np.zeros(len(check))
+        self.engaged[check] = visible & self.threat.threatens(
+            position, velocity, self.radius[check], position_sd, velocity_sd)
 
     def _held_potential(self, which: np.ndarray, position: np.ndarray, velocity: np.ndarray,
                         pose: BodyPose) -> np.ndarray:

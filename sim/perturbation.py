@@ -237,9 +237,13 @@ class SeenSphere:
         self.seen_pos = np.zeros((n, 3))
         self.seen_vel = np.zeros((n, 3))
         self.seen_vis = np.zeros(n, dtype=bool)
-        self.seen_sd = np.zeros(n)
+        self.seen_position_sd = np.zeros(n)
+        """(n,) m the seen position's standard error per axis (``SphereEstimate``'s: the
+        latest fit's at its newest sample, plus the velocity's times the time since)."""
+        self.seen_velocity_sd = np.zeros(n)
         """(n,) m/s the seen velocity's standard error per axis (the latest fit's; 0
         untracked)."""
+        self.held_sd = np.zeros(n)  # the latest fit's position error at its newest sample, m
 
     def reset(self, i: int, p: Perturbation, rng: np.random.Generator) -> None:
         """Start simulation ``i``'s episode under ``p``, its noise drawn from ``rng``."""
@@ -248,7 +252,7 @@ class SeenSphere:
         self.drawn[i] = 0
         self.latency[i] = p.latency_ms / 1000
         self.rate[i] = p.tracker_hz
-        self.seen_sd[i] = 0.0
+        self.seen_position_sd[i] = self.seen_velocity_sd[i] = 0.0
         if p.tracker_hz > 0:
             count = self.noise.shape[1]
             self.noise[i] = rng.normal(size=(count, 3)) * (p.tracker_noise_mm / 1000)
@@ -267,7 +271,8 @@ class SeenSphere:
               self.latency, self.rate, self.noise, self.lost, self.drawn, self.dt,
               GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
               self.captured, self.held_pos, self.held_vel, self.held_at, self.samples,
-              self.seen_pos, self.seen_vel, self.seen_vis, self.seen_sd)
+              self.held_sd, self.seen_pos, self.seen_vel, self.seen_vis,
+              self.seen_position_sd, self.seen_velocity_sd)
 
     def view(self, ids: np.ndarray | slice) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return what simulations ``ids`` see now: position (k, 3) m, velocity (k, 3) m/s,
@@ -299,8 +304,9 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
           drawn: np.ndarray, dt: float, gravity: np.ndarray, pos: np.ndarray,
           vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
           captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
-          held_at: np.ndarray, samples: np.ndarray, seen_pos: np.ndarray,
-          seen_vel: np.ndarray, seen_vis: np.ndarray, seen_sd: np.ndarray) -> None:
+          held_at: np.ndarray, samples: np.ndarray, held_sd: np.ndarray,
+          seen_pos: np.ndarray, seen_vel: np.ndarray, seen_vis: np.ndarray,
+          seen_position_sd: np.ndarray, seen_velocity_sd: np.ndarray) -> None:
     """Advance ``SeenSphere`` one tick for every simulation (its arrays, in place)."""
     depth = pos.shape[1]
     late_pos, late_vel = np.empty(3), np.empty(3)
@@ -344,20 +350,23 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
                 added = True
             c = samples[i]
             if added and c >= 2:
-                fit_pos, fit_vel, _, fit_sd = fit_ballistic(captured_at[i, :c] - held_at[i],
-                                                            captured[i, :c], gravity)
+                fit_pos, fit_vel, _, pos_sd, vel_sd = fit_ballistic(
+                    captured_at[i, :c] - held_at[i], captured[i, :c], gravity)
                 held_pos[i, :] = fit_pos
                 held_vel[i, :] = fit_vel
-                seen_sd[i] = fit_sd
+                held_sd[i] = pos_sd
+                seen_velocity_sd[i] = vel_sd
             elif added:  # one sample: where it was, nothing yet of how it moves
                 held_pos[i, :] = captured[i, 0]
                 held_vel[i, :] = 0.0
-                seen_sd[i] = np.inf
+                held_sd[i] = seen_velocity_sd[i] = np.inf
         age = now - held_at[i]
         for a in range(3):  # a tracked sphere: its last sample carried along its arc
             seen_pos[i, a] = (held_pos[i, a] + held_vel[i, a] * age
                               + 0.5 * gravity[a] * age**2) if tracked else late_pos[a]
             seen_vel[i, a] = held_vel[i, a] + gravity[a] * age if tracked else late_vel[a]
+        if tracked:
+            seen_position_sd[i] = held_sd[i] + age * seen_velocity_sd[i]
         seen_vis[i] = seen and (not tracked or samples[i] >= MIN_SAMPLES)
         tick[i] += 1
 

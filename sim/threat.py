@@ -16,7 +16,10 @@ sphere's velocity is a fit of noisy samples, worst at first sight (4 samples ove
 3 mm of noise: about 0.17 m/s, 9 cm at the body 0.5 s later), and the gate, latching on its
 first verdict, took one such estimate of a near miss for a threat: so the path must come
 within the margin less ``THREAT_SPREAD_Z`` standard errors of where it will pass (the
-fit's velocity error times the time until it passes) before the body moves.
+fit's position error, and its velocity error times the time until it passes) before the
+body moves. Without the position's error the margin was the full 5 cm as the sphere came
+near, where a 3 mm tracker's fit is still 1-2 mm off, and misses of 5.0-5.7 cm moved the
+body.
 """
 
 from __future__ import annotations
@@ -35,7 +38,11 @@ THREAT_SPREAD_Z = 2.0
 taken as exact). Chosen on the development sets through `hil run`'s simulated tracker (100
 Hz, 3 mm, 20 ms): of 150 near misses the rig's policy moved for 28% / 13% / 1.3% / 0.7% at
 0 / 1 / 2 / 3, the human's for 33% / - / 4.7% / -, with the same dodges of 300 throws (the
-rig 23.7%, the human 36.0%) and of the clean twin's, which has no spread."""
+rig 23.7%, the human 36.0%) and of the clean twin's, which has no spread (with the
+velocity's error alone, and the twin's tracker then sampled at 50 Hz at most). With the
+position's error too and the tracker at its own 100 Hz, of 300 development near misses the
+rig's policy moves for 1.7% (3.3% without it), the human's for 3.0% (5.3%), every one but
+four passing within 6 cm, and the same 300 development throws are dodged."""
 THREAT_POINTS = 32
 """Points sampling the path's stretch near the body (about 4 cm apart for the envelope's
 throws; the decision agrees with 4,000 points over the whole flight but within 1 cm of the
@@ -60,11 +67,14 @@ class ThreatTest:
                    twin.reach_xy, twin.shapes)
 
     def threatens(self, position: np.ndarray, velocity: np.ndarray, radius: np.ndarray,
+                  position_sd: np.ndarray | float = 0.0,
                   velocity_sd: np.ndarray | float = 0.0) -> np.ndarray:
         """Return (k,) bool: the spheres at ``position``, ``velocity`` (k, 3) m, m/s of
         ``radius`` (k,) m would pass the still body closer than ``THREAT_MARGIN_M``, less
-        ``THREAT_SPREAD_Z`` times ``velocity_sd`` (k,) m/s (the estimate's standard error
-        per axis) times the time until the sphere is horizontally nearest the body."""
+        ``THREAT_SPREAD_Z`` standard errors of where they pass: ``position_sd`` (k,) m plus
+        ``velocity_sd`` (k,) m/s (the estimate's, per axis) times the time until the
+        sphere is horizontally nearest the body (a bound: the two errors of a fit share
+        their sign along the arc)."""
         gap = held_clearance(position, velocity, radius, self.center, self.reach,
                              (self.centers, self.rotations), self.shapes, THREAT_POINTS)
         ahead = self.center - position[:, :2]
@@ -74,5 +84,6 @@ class ThreatTest:
             # straight down or past); an unknown spread (one sample: inf) is no threat yet.
             until = np.nan_to_num(np.maximum((ahead * horizontal).sum(axis=1)
                                              / (horizontal * horizontal).sum(axis=1), 0.0))
-            spread = THREAT_SPREAD_Z * np.asarray(velocity_sd, dtype=float) * until
+            spread = THREAT_SPREAD_Z * (np.asarray(position_sd, dtype=float)
+                                        + np.asarray(velocity_sd, dtype=float) * until)
         return gap < THREAT_MARGIN_M - np.where(np.isnan(spread), np.inf, spread)

@@ -86,27 +86,36 @@ def test_error_bounds_with_noise_over_many_throws() -> None:
     assert np.median(velocity_errors) < 0.03
 
 
-def test_velocity_standard_error_is_the_fits_own_error_at_first_sight() -> None:
-    """The velocity's standard error the fit reports (4-8 samples, 3 mm, 100 Hz: the first
-    ticks of a track) against the spread of its velocity error over 400 throws."""
+def test_standard_errors_are_the_fits_own_errors_at_first_sight() -> None:
+    """The velocity's and position's standard errors the fit reports (4-8 samples, 3 mm,
+    100 Hz: the first ticks of a track) against the spread of its errors over 400 throws;
+    the position's, extrapolated 20-30 ms from the newest capture, is a bound."""
     rng = np.random.default_rng(5)
     imperfect = TrackerImperfections(rate_hz=100, noise_m=0.003, latency_s=0.02)
     for duration in (0.06, 0.08):
-        errors, reported = [], []
+        velocity_errors, position_errors, velocity_sd, position_sd = [], [], [], []
         for seed in range(400):
             throw = random_throw(rng)
             now, estimate = track(throw, imperfect, EstimatorConfig(latency_s=0.02), seed,
                                   duration)[-1]
             assert estimate is not None
-            errors.append(estimate.velocity - true_state(throw, now - 100.0)[1])
-            reported.append(estimate.velocity_sd)
+            position, velocity = true_state(throw, now - 100.0)
+            velocity_errors.append(estimate.velocity - velocity)
+            position_errors.append(estimate.position - position)
+            velocity_sd.append(estimate.velocity_sd)
+            position_sd.append(estimate.position_sd)
         # Per axis over the throws; the reported error is noisy itself (few samples), so
         # its RMS over the throws is compared.
-        measured = float(np.std(np.concatenate(errors)))
-        assert np.sqrt(np.mean(np.square(reported))) == pytest.approx(measured, rel=0.2)
+        def rms(x: list[float]) -> float:
+            return float(np.sqrt(np.mean(np.square(x))))
+
+        assert rms(velocity_sd) == pytest.approx(np.std(np.concatenate(velocity_errors)),
+                                                 rel=0.2)
+        measured = float(np.std(np.concatenate(position_errors)))
+        assert measured * 0.9 < rms(position_sd) < measured * 1.5
     noiseless = TrackerImperfections(rate_hz=100, noise_m=0.0, latency_s=0.02)
     _, exact = track(random_throw(rng), noiseless, EstimatorConfig(latency_s=0.02), 1, 0.1)[-1]
-    assert exact is not None and exact.velocity_sd < 1e-6
+    assert exact is not None and exact.velocity_sd < 1e-6 and exact.position_sd < 1e-6
 
 
 def test_ignoring_the_latency_costs_its_flight_distance() -> None:

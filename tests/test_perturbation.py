@@ -136,8 +136,9 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(rate_hz: float
         if estimate is not None:
             np.testing.assert_allclose(pos[0], estimate.position, atol=1e-9)
             np.testing.assert_allclose(vel[0], estimate.velocity, atol=1e-9)
-            assert seen.seen_sd[0] == pytest.approx(estimate.velocity_sd, abs=1e-9)
-            assert estimate.velocity_sd > 0
+            assert seen.seen_velocity_sd[0] == pytest.approx(estimate.velocity_sd, abs=1e-9)
+            assert seen.seen_position_sd[0] == pytest.approx(estimate.position_sd, abs=1e-9)
+            assert estimate.velocity_sd > 0 and estimate.position_sd > 0
             errors.append(float(np.abs(vel[0] - true_state(t - latency)[1]).max()))
     # Sampled at the tracker's rate, not the control rate's.
     assert sampled == pytest.approx(rate_hz * ((ticks - 1) * dt - latency), abs=1.5)

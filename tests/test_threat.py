@@ -95,24 +95,33 @@ def test_the_runtime_gates_the_policy_the_same_way(rig: Twin) -> None:
 
 
 def test_a_noisy_estimate_must_come_closer_to_be_a_threat(rig: Twin) -> None:
-    # Level at chest height, 2 m in front, 5 m/s: 0.4 s until it passes the body.
     test = ThreatTest.of(rig)
     chest = rig.still_pose.part_centers[rig.part_index("chest")]
     velocity = np.array([[-5.0, 0.0, 0.0]])
-    start = chest + np.array([2.0, 0.0, 0.0])
     radius = np.array([0.05])
-    # Aimed beside the body so that the path passes 3 cm clear: within the margin.
-    offsets = np.linspace(0.0, 0.6, 601)
-    positions = start + offsets[:, None] * np.array([0.0, 1.0, 0.0])
-    gaps = _gap(test, positions, velocity, radius)
-    beside = positions[np.argmin(np.abs(gaps - 0.03))][None]
-    assert test.threatens(beside, velocity, radius)[0]
-    assert test.threatens(beside, velocity, radius, 0.0)[0]
+
+    def beside(ahead_m: float) -> np.ndarray:
+        """A sphere ``ahead_m`` in front of the chest at 5 m/s, aimed beside the body so
+        that its path passes 3 cm clear: within the margin."""
+        start = chest + np.array([ahead_m, 0.0, 0.0])
+        positions = start + np.linspace(0.0, 0.6, 601)[:, None] * np.array([0.0, 1.0, 0.0])
+        gaps = _gap(test, positions, velocity, radius)
+        return positions[np.argmin(np.abs(gaps - 0.03))][None]
+
+    far = beside(2.0)  # 0.4 s until it passes the body
+    assert test.threatens(far, velocity, radius)[0]
+    assert test.threatens(far, velocity, radius, 0.0, 0.0)[0]
     # The same estimate with 0.05 m/s of velocity error per axis: 2 standard errors at the
     # pass (0.4 s) are 4 cm, more than the 2 cm it is inside the margin.
-    assert not test.threatens(beside, velocity, radius, np.array([0.05]))[0]
+    assert not test.threatens(far, velocity, radius, velocity_sd=np.array([0.05]))[0]
     # A sphere at the chest is a threat either way.
-    assert test.threatens(start[None], velocity, radius, np.array([0.05]))[0]
+    at_chest = (chest + np.array([2.0, 0.0, 0.0]))[None]
+    assert test.threatens(at_chest, velocity, radius, velocity_sd=np.array([0.05]))[0]
+    # About to pass (10 cm, 0.02 s): the velocity's error hardly counts, the position's
+    # does (2 x 1.5 cm of it: more than the 2 cm inside the margin).
+    near = beside(0.1)
+    assert test.threatens(near, velocity, radius, 0.0, np.array([0.05]))[0]
+    assert not test.threatens(near, velocity, radius, np.array([0.015]), np.array([0.05]))[0]
 
 
 def _gap(test: ThreatTest, position: np.ndarray, velocity: np.ndarray,
