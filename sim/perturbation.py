@@ -9,10 +9,10 @@ per-episode values (``draw``), which ``sim.dodge.DodgeTask`` applies in one plac
 name                unit  what changes
 ==================  ====  ==========================================================
 latency_ms          ms    the sphere is seen this late (the joints are read fresh)
-tracker_hz          Hz    the sphere is sampled at this rate, held between samples
-                          (0: its state every control tick)
-tracker_noise_mm    mm    noise (s.d. per axis) of each position sample; the sphere is
-                          seen through the runtime's ballistic fit of the samples
+tracker_hz          Hz    the sphere is sampled at this rate (several samples a tick
+                          above the control rate), seen through the runtime's ballistic
+                          fit of the samples (0: its state every control tick)
+tracker_noise_mm    mm    noise (s.d. per axis) of each position sample
 dropout             1     the share of tracker samples lost
 damping_scale       1     joint damping (the servos' back-EMF: warm or low-voltage)
 kp_scale            1     the servos' position gain
