@@ -9,6 +9,11 @@ per-episode values (``draw``), which ``sim.dodge.DodgeTask`` applies in one plac
 name                unit  what changes
 ==================  ====  ==========================================================
 latency_ms          ms    the sphere is seen this late (the joints are read fresh)
+estimator_latency_ms
+                    ms    the latency the runtime's estimator is told of and makes up
+                          for (``hil run``'s ``estimator.latency_s``): the sphere seen
+                          carried that far along its arc (0: seen late; no randomised
+                          range: training and the robustness matrix leave it out)
 tracker_hz          Hz    the sphere is sampled at this rate (several samples a tick
                           above the control rate), seen through the runtime's ballistic
                           fit of the samples (0: its state every control tick)
@@ -48,6 +53,7 @@ class Perturbation:
     """One fixed set of changes (see the module's table); the defaults change nothing."""
 
     latency_ms: float = 0.0
+    estimator_latency_ms: float = 0.0
     tracker_hz: float = 0.0
     tracker_noise_mm: float = 0.0
     dropout: float = 0.0
@@ -207,19 +213,21 @@ class SeenSphere:
     (``sim.ballistic.fit_ballistic``) of the samples of the last ``FIT_WINDOW_S`` (at most
     ``MAX_SAMPLES``), refitted at each tick with new samples and carried along its arc
     between them; no sphere is seen while fewer than ``MIN_SAMPLES`` are in the window. The
-    estimator's latency compensation is left out (the sphere is seen late), as are its gate
-    and its staleness (no tracker glitches are drawn).
+    estimator's latency compensation is ``estimator_latency_ms`` (0: none, the sphere is
+    seen late); its gate and its staleness are left out (no tracker glitches are drawn).
     """
 
     def __init__(self, n: int, dt: float, steps: int, bounds: Perturbation) -> None:
         self.n, self.dt, self.steps = n, dt, steps
-        self.active = bounds.latency_ms > 0 or bounds.tracker_hz > 0
+        self.active = (bounds.latency_ms > 0 or bounds.tracker_hz > 0
+                       or bounds.estimator_latency_ms > 0)
         # A tick's samples were captured up to a tick and the latency before it.
         self.depth = math.ceil(bounds.latency_ms / 1000 / dt) + 3
         self.pos = np.zeros((n, self.depth, 3))
         self.vel = np.zeros((n, self.depth, 3))
         self.vis = np.zeros((n, self.depth), dtype=bool)
         self.latency = np.zeros(n)            # s
+        self.compensated = np.zeros(n)        # s the view is carried ahead for the latency
         self.rate = np.zeros(n)               # Hz of the tracker; 0: the state every tick
         per_tick = math.ceil(bounds.tracker_hz * dt - 1e-9) + 1 if bounds.tracker_hz > 0 else 1
         self.noise = np.zeros((n, (steps + 1) * per_tick, 3))
@@ -251,6 +259,7 @@ class SeenSphere:
         self.tick[i] = 0
         self.drawn[i] = 0
         self.latency[i] = p.latency_ms / 1000
+        self.compensated[i] = p.estimator_latency_ms / 1000
         self.rate[i] = p.tracker_hz
         self.seen_position_sd[i] = self.seen_velocity_sd[i] = 0.0
         if p.tracker_hz > 0:
@@ -268,7 +277,7 @@ class SeenSphere:
         """Record every simulation's true sphere state (n, 3) m, m/s, (n,) bool of this
         tick, and update what each sees."""
         _push(position, velocity, np.asarray(visible, dtype=np.bool_), self.tick,
-              self.latency, self.rate, self.noise, self.lost, self.drawn, self.dt,
+              self.latency, self.compensated, self.rate, self.noise, self.lost, self.drawn, self.dt,
               GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
               self.captured, self.held_pos, self.held_vel, self.held_at, self.samples,
               self.held_sd, self.seen_pos, self.seen_vel, self.seen_vis,
@@ -300,7 +309,8 @@ def _state_before(pos: np.ndarray, vel: np.ndarray, vis: np.ndarray, tick: int, 
 
 @numba.njit(cache=True, nogil=True)
 def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick: np.ndarray,
-          latency: np.ndarray, rate: np.ndarray, noise: np.ndarray, lost: np.ndarray,
+          latency: np.ndarray, compensated: np.ndarray, rate: np.ndarray, noise: np.ndarray,
+          lost: np.ndarray,
           drawn: np.ndarray, dt: float, gravity: np.ndarray, pos: np.ndarray,
           vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
           captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
@@ -360,11 +370,14 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
                 held_pos[i, :] = captured[i, 0]
                 held_vel[i, :] = 0.0
                 held_sd[i] = seen_velocity_sd[i] = np.inf
-        age = now - held_at[i]
-        for a in range(3):  # a tracked sphere: its last sample carried along its arc
-            seen_pos[i, a] = (held_pos[i, a] + held_vel[i, a] * age
-                              + 0.5 * gravity[a] * age**2) if tracked else late_pos[a]
-            seen_vel[i, a] = held_vel[i, a] + gravity[a] * age if tracked else late_vel[a]
+        # A tracked sphere: its last sample's fit carried along its arc to now, and on by
+        # the latency the estimator makes up for (as the late state is, untracked).
+        age = (now - held_at[i] if tracked else 0.0) + compensated[i]
+        for a in range(3):
+            base_pos = held_pos[i, a] if tracked else late_pos[a]
+            base_vel = held_vel[i, a] if tracked else late_vel[a]
+            seen_pos[i, a] = base_pos + base_vel * age + 0.5 * gravity[a] * age**2
+            seen_vel[i, a] = base_vel + gravity[a] * age
         if tracked:
             seen_position_sd[i] = held_sd[i] + age * seen_velocity_sd[i]
         seen_vis[i] = seen and (not tracked or samples[i] >= MIN_SAMPLES)

@@ -72,6 +72,26 @@ def test_the_true_observation_shows_the_sphere_as_it_is(rig: Twin) -> None:
     np.testing.assert_allclose(task.true_observation()[0], clean[-1, 0], atol=1e-5)
 
 
+@pytest.mark.parametrize("told_ms", [0.0, 40.0])
+def test_a_latency_the_estimator_is_told_of_is_made_up_for(told_ms: float) -> None:
+    """No tracker, 40 ms late: seen as it was 40 ms ago, or, told of the latency, carried
+    along its arc to now (exact in free flight)."""
+    late = Perturbation(latency_ms=40, estimator_latency_ms=told_ms)
+    seen = SeenSphere(1, 0.02, 20, late)
+    seen.reset(0, late, np.random.default_rng(0))
+    g = np.array([0.0, 0.0, -9.81])
+    p0, v0 = np.array([3.0, 0.0, 1.0]), np.array([-5.0, 0.0, 2.0])
+    for k in range(10):
+        t = k * 0.02
+        seen.push((p0 + v0 * t + 0.5 * g * t * t)[None], (v0 + g * t)[None], np.array([True]))
+        pos, vel, vis = seen.view(slice(None))
+        assert bool(vis[0]) == (k >= 2)
+        if vis[0]:
+            shown = t - 0.04 + told_ms / 1000
+            np.testing.assert_allclose(pos[0], p0 + v0 * shown + 0.5 * g * shown**2, atol=1e-9)
+            np.testing.assert_allclose(vel[0], v0 + g * shown, atol=1e-9)
+
+
 def test_a_slow_noisy_tracker_is_seen_after_four_samples_and_carried_between_them() -> None:
     seen = SeenSphere(1, 0.02, 50, Perturbation(tracker_hz=25))
     seen.reset(0, Perturbation(tracker_hz=25, tracker_noise_mm=0), np.random.default_rng(0))
@@ -91,21 +111,24 @@ def test_a_slow_noisy_tracker_is_seen_after_four_samples_and_carried_between_the
     assert visible == [False] * 6 + [True] * 6
 
 
-@pytest.mark.parametrize("rate_hz, latency_ms", [(50, 0), (100, 20), (30, 30), (120, 10)])
-def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(rate_hz: float,
-                                                                   latency_ms: float) -> None:
+@pytest.mark.parametrize("rate_hz, latency_ms, told_ms",
+                         [(50, 0, 0), (100, 20, 0), (30, 30, 0), (120, 10, 10), (100, 20, 20),
+                          (60, 40, 20)])
+def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(
+        rate_hz: float, latency_ms: float, told_ms: float) -> None:
     """At the tracker's own rate, under or over the 50 Hz control rate, late: the twin's
-    view is the runtime estimator's fit of the same samples (told of no latency: the twin
-    leaves its compensation out)."""
+    view is the runtime estimator's fit of the same samples, the estimator told of a
+    latency of ``told_ms`` (``estimator_latency_ms``: none, all of it, or some)."""
     from hil.estimator import BallisticEstimator, EstimatorConfig
     from hil.tracker import TrackerSample
     from sim.geometry import GRAVITY
 
     dt, ticks, latency = 0.02, 30, latency_ms / 1000
-    tracker = Perturbation(tracker_hz=rate_hz, tracker_noise_mm=20, latency_ms=latency_ms)
+    tracker = Perturbation(tracker_hz=rate_hz, tracker_noise_mm=20, latency_ms=latency_ms,
+                           estimator_latency_ms=told_ms)
     seen = SeenSphere(1, dt, ticks, tracker)
     seen.reset(0, tracker, np.random.default_rng(3))
-    estimator = BallisticEstimator(EstimatorConfig(latency_s=0.0))
+    estimator = BallisticEstimator(EstimatorConfig(latency_s=told_ms / 1000))
     p0, v0 = np.array([3.0, 0.0, 1.0]), np.array([-5.0, 0.0, 2.0])
 
     def true_state(t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -139,7 +162,8 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(rate_hz: float
             assert seen.seen_velocity_sd[0] == pytest.approx(estimate.velocity_sd, abs=1e-9)
             assert seen.seen_position_sd[0] == pytest.approx(estimate.position_sd, abs=1e-9)
             assert estimate.velocity_sd > 0 and estimate.position_sd > 0
-            errors.append(float(np.abs(vel[0] - true_state(t - latency)[1]).max()))
+            errors.append(float(np.abs(vel[0] - true_state(t - latency + told_ms / 1000)[1])
+                                .max()))
     # Sampled at the tracker's rate, not the control rate's.
     assert sampled == pytest.approx(rate_hz * ((ticks - 1) * dt - latency), abs=1.5)
     # 20 mm of noise: the velocity is far off at first sight (4 samples) and comes closer
