@@ -55,6 +55,7 @@ real rig, whose servos differ from the twin's and whose tracker is noisy.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import sys
@@ -290,8 +291,12 @@ def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, nthread: 
                     ) -> np.ndarray:
     """Return ``Candidates.return_margins`` for ``actions`` (c, 7), of which those ``held``
     (c,) keep their balance: ``release_margins`` (20-45 s for the default grid), kept in
-    ``sim.cache`` under the twin's model, the inputs and this code."""
-    key = cache.cache_key(twin.spec.to_xml(), actions.tobytes(), held.tobytes(),
+    ``sim.cache`` under the twin's model, its setpoints' paces, the inputs and this code."""
+    # The setpoints' profile and return speeds (the description's fractions) are not in the
+    # model's XML, and they shape every way back.
+    paces = b"".join(np.ascontiguousarray(getattr(twin.actions, f.name), dtype=float).tobytes()
+                     for f in dataclasses.fields(twin.actions))
+    key = cache.cache_key(twin.spec.to_xml(), paces, actions.tobytes(), held.tobytes(),
                           RELEASE_S.tobytes(), repr((RETURN_S, BALANCE_VARIANTS)),
                           mujoco.__version__,
                           modules=(sys.modules[__name__], sim.actions, sim.perturbation))

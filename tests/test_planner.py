@@ -3,6 +3,7 @@ holds its dodge through a long lob, moves not at all for a throw that misses, an
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -179,3 +180,8 @@ def test_way_back_is_recorded_once_and_then_read_from_the_cache(
     np.testing.assert_array_equal(again.return_margins, first.return_margins)
     with pytest.raises(AssertionError, match="measured again"):
         record_candidates(rig, candidate_grid()[[0, 1, 100]])  # other inputs, other key
+    # The same model with the servos' Profile Velocity lower: its ways back differ.
+    slower = Twin(dataclasses.replace(rig.desc, profile_speed_fraction=0.7))
+    assert slower.spec.to_xml() == rig.spec.to_xml()
+    with pytest.raises(AssertionError, match="measured again"):
+        record_candidates(slower, actions)
