@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from hil.tracker import TrackerSample
-from sim.ballistic import FIT_WINDOW_S, MAX_SAMPLES, MIN_SAMPLES, fit_ballistic
+from sim.ballistic import FIT_WINDOW_S, MAX_SAMPLES, MIN_SAMPLES, STALE_S, fit_ballistic
 from sim.geometry import GRAVITY
 
 AHEAD_SLACK_S = 1e-3
@@ -52,7 +52,7 @@ class EstimatorConfig:
     window_s: float = FIT_WINDOW_S
     max_samples: int = MAX_SAMPLES
     min_samples: int = MIN_SAMPLES
-    stale_s: float = 0.15
+    stale_s: float = STALE_S
     gate_m: float = 0.3
     max_speed: float = 40.0
 

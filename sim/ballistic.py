@@ -25,6 +25,8 @@ MAX_SAMPLES = 64
 """And at most this many."""
 MIN_SAMPLES = 4
 """Fewer samples in the window give no estimate: no sphere is seen."""
+STALE_S = 0.15
+"""No sample for this long, s, means no sphere; the next sample starts a new track."""
 
 
 @numba.njit(cache=True, nogil=True)

@@ -44,7 +44,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from sim.ballistic import FIT_WINDOW_S, MAX_SAMPLES, MIN_SAMPLES, fit_ballistic
+from sim.ballistic import FIT_WINDOW_S, MAX_SAMPLES, MIN_SAMPLES, STALE_S, fit_ballistic
 from sim.geometry import GRAVITY
 
 
@@ -212,9 +212,10 @@ class SeenSphere:
     plus noise, and the sphere is seen as the runtime's estimator sees it: the ballistic fit
     (``sim.ballistic.fit_ballistic``) of the samples of the last ``FIT_WINDOW_S`` (at most
     ``MAX_SAMPLES``), refitted at each tick with new samples and carried along its arc
-    between them; no sphere is seen while fewer than ``MIN_SAMPLES`` are in the window. The
-    estimator's latency compensation is ``estimator_latency_ms`` (0: none, the sphere is
-    seen late); its gate and its staleness are left out (no tracker glitches are drawn).
+    between them; no sphere is seen while fewer than ``MIN_SAMPLES`` are in the window, nor
+    once no sample has arrived for ``STALE_S`` (the next starts a new track, as the
+    estimator's). The estimator's latency compensation is ``estimator_latency_ms`` (0:
+    none, the sphere is seen late); its gate is left out (no tracker glitches are drawn).
     """
 
     def __init__(self, n: int, dt: float, steps: int, bounds: Perturbation) -> None:
@@ -345,6 +346,8 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
                 # The window, as the estimator's: the new sample in, the ones captured
                 # before the window out (and the oldest of a full one).
                 c = samples[i]
+                if c and arrived - captured_at[i, c - 1] > STALE_S:
+                    c = 0  # the track went stale: this sample starts a new one
                 old = 0
                 while old < c and captured_at[i, old] < arrived - FIT_WINDOW_S:
                     old += 1
@@ -380,7 +383,8 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
             seen_vel[i, a] = base_vel + gravity[a] * age
         if tracked:
             seen_position_sd[i] = held_sd[i] + age * seen_velocity_sd[i]
-        seen_vis[i] = seen and (not tracked or samples[i] >= MIN_SAMPLES)
+        seen_vis[i] = seen and (not tracked or (samples[i] >= MIN_SAMPLES
+                                                and now - held_at[i] <= STALE_S))
         tick[i] += 1
 
 

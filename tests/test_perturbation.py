@@ -111,14 +111,17 @@ def test_a_slow_noisy_tracker_is_seen_after_four_samples_and_carried_between_the
     assert visible == [False] * 6 + [True] * 6
 
 
-@pytest.mark.parametrize("rate_hz, latency_ms, told_ms",
-                         [(50, 0, 0), (100, 20, 0), (30, 30, 0), (120, 10, 10), (100, 20, 20),
-                          (60, 40, 20)])
+@pytest.mark.parametrize("rate_hz, latency_ms, told_ms, lost",
+                         [(50, 0, 0, ()), (100, 20, 0, ()), (30, 30, 0, ()), (120, 10, 10, ()),
+                          (100, 20, 20, ()), (60, 40, 20, ()), (50, 0, 0, range(8, 17)),
+                          (100, 20, 20, range(10, 14))])
 def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(
-        rate_hz: float, latency_ms: float, told_ms: float) -> None:
+        rate_hz: float, latency_ms: float, told_ms: float, lost: range) -> None:
     """At the tracker's own rate, under or over the 50 Hz control rate, late: the twin's
     view is the runtime estimator's fit of the same samples, the estimator told of a
-    latency of ``told_ms`` (``estimator_latency_ms``: none, all of it, or some)."""
+    latency of ``told_ms`` (``estimator_latency_ms``: none, all of it, or some). Samples
+    ``lost`` (numbered from the first): 9 at 50 Hz are a gap of 0.2 s, over the estimator's
+    staleness (the track ends, the next sample starts another); 4 at 100 Hz are not."""
     from hil.estimator import BallisticEstimator, EstimatorConfig
     from hil.tracker import TrackerSample
     from sim.geometry import GRAVITY
@@ -128,13 +131,14 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(
                            estimator_latency_ms=told_ms)
     seen = SeenSphere(1, dt, ticks, tracker)
     seen.reset(0, tracker, np.random.default_rng(3))
+    seen.lost[0, list(lost)] = True
     estimator = BallisticEstimator(EstimatorConfig(latency_s=told_ms / 1000))
     p0, v0 = np.array([3.0, 0.0, 1.0]), np.array([-5.0, 0.0, 2.0])
 
     def true_state(t: float) -> tuple[np.ndarray, np.ndarray]:
         return p0 + v0 * t + 0.5 * GRAVITY * t * t, v0 + GRAVITY * t
 
-    errors, drawn, sampled, first = [], 0, 0, 0
+    errors, shown, drawn, sampled, first = [], [], 0, 0, 0
     for k in range(ticks):
         t = k * dt
         true_p, true_v = true_state(t)
@@ -148,7 +152,7 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(
             continue
         arrivals, first = [m / rate_hz for m in range(first, last + 1)], last + 1
         for arrived in arrivals:
-            if arrived - latency >= -1e-9:
+            if arrived - latency >= -1e-9 and drawn not in lost:
                 estimator.add([TrackerSample(arrived, true_state(arrived - latency)[0]
                                              + seen.noise[0, drawn])], now=t)
                 sampled += 1
@@ -156,6 +160,7 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(
         pos, vel, vis = seen.view(slice(None))
         estimate = estimator.estimate(t)
         assert bool(vis[0]) == (estimate is not None)
+        shown.append(bool(vis[0]))
         if estimate is not None:
             np.testing.assert_allclose(pos[0], estimate.position, atol=1e-9)
             np.testing.assert_allclose(vel[0], estimate.velocity, atol=1e-9)
@@ -165,7 +170,11 @@ def test_a_noisy_tracker_is_seen_as_the_runtime_estimator_sees_it(
             errors.append(float(np.abs(vel[0] - true_state(t - latency + told_ms / 1000)[1])
                                 .max()))
     # Sampled at the tracker's rate, not the control rate's.
-    assert sampled == pytest.approx(rate_hz * ((ticks - 1) * dt - latency), abs=1.5)
+    assert sampled == pytest.approx(rate_hz * ((ticks - 1) * dt - latency) - len(lost), abs=1.5)
+    # A gap over the staleness hides the sphere until a new track has its samples; a
+    # shorter one does not.
+    seen_then_hidden = "10" in "".join(str(int(s)) for s in shown)
+    assert seen_then_hidden == (len(lost) / rate_hz > 0.15)
     # 20 mm of noise: the velocity is far off at first sight (4 samples) and comes closer
     # as the window fills (0.3 s of samples).
     assert errors[0] > 2 * max(errors[-5:])
