@@ -206,10 +206,10 @@ class SeenSphere:
     """The sphere as ``n`` policies see it under their perturbations: late, sampled at the
     tracker's rate, noisy, with lost samples (batched; the true state goes in each tick).
 
-    With a tracker rate, the tracker samples on its own clock (every ``1 / tracker_hz``
-    from the episode's start, several samples a tick above the control rate), each sample the true
-    position ``latency`` before it arrives (the recorded tick before, carried along its arc)
-    plus noise, and the sphere is seen as the runtime's estimator sees it: the ballistic fit
+    With a tracker rate, the tracker samples on its own clock (every ``1 / tracker_hz`` from
+    the episode's start, several samples a tick above the control rate), each sample the
+    true position ``latency`` before it arrives (the recorded tick before, carried along its
+    arc) plus noise, and the sphere is seen as the runtime's estimator sees it: the ballistic fit
     (``sim.ballistic.fit_ballistic``) of the samples of the last ``FIT_WINDOW_S`` (at most
     ``MAX_SAMPLES``), refitted at each tick with new samples and carried along its arc
     between them; no sphere is seen while fewer than ``MIN_SAMPLES`` are in the window, nor
@@ -219,7 +219,7 @@ class SeenSphere:
     """
 
     def __init__(self, n: int, dt: float, steps: int, bounds: Perturbation) -> None:
-        self.n, self.dt, self.steps = n, dt, steps
+        self.n, self.dt = n, dt
         self.active = (bounds.latency_ms > 0 or bounds.tracker_hz > 0
                        or bounds.estimator_latency_ms > 0)
         # A tick's samples were captured up to a tick and the latency before it.
@@ -278,8 +278,8 @@ class SeenSphere:
         """Record every simulation's true sphere state (n, 3) m, m/s, (n,) bool of this
         tick, and update what each sees."""
         _push(position, velocity, np.asarray(visible, dtype=np.bool_), self.tick,
-              self.latency, self.compensated, self.rate, self.noise, self.lost, self.drawn, self.dt,
-              GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
+              self.latency, self.compensated, self.rate, self.noise, self.lost, self.drawn,
+              self.dt, GRAVITY, self.pos, self.vel, self.vis, self.next_sample, self.captured_at,
               self.captured, self.held_pos, self.held_vel, self.held_at, self.samples,
               self.held_sd, self.seen_pos, self.seen_vel, self.seen_vis,
               self.seen_position_sd, self.seen_velocity_sd)
@@ -311,9 +311,9 @@ def _state_before(pos: np.ndarray, vel: np.ndarray, vis: np.ndarray, tick: int, 
 @numba.njit(cache=True, nogil=True)
 def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick: np.ndarray,
           latency: np.ndarray, compensated: np.ndarray, rate: np.ndarray, noise: np.ndarray,
-          lost: np.ndarray,
-          drawn: np.ndarray, dt: float, gravity: np.ndarray, pos: np.ndarray,
-          vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray, captured_at: np.ndarray,
+          lost: np.ndarray, drawn: np.ndarray, dt: float, gravity: np.ndarray,
+          pos: np.ndarray, vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray,
+          captured_at: np.ndarray,
           captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
           held_at: np.ndarray, samples: np.ndarray, held_sd: np.ndarray,
           seen_pos: np.ndarray, seen_vel: np.ndarray, seen_vis: np.ndarray,
