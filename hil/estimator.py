@@ -74,7 +74,7 @@ class SphereEstimate:
     ``rms_m`` m the fit's residual (about the tracker noise when the model holds);
     ``position_sd`` m and ``velocity_sd`` m/s the standard errors per axis of ``position``
     and ``velocity`` (0: exact); the position's at the newest capture plus the velocity's
-    times ``age_s``, which bounds it (the two errors share their sign along the arc).
+    times ``age_s``, a bound on it (and a close one: a fit's two errors are correlated).
     """
 
     position: np.ndarray

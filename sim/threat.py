@@ -41,8 +41,9 @@ Hz, 3 mm, 20 ms): of 150 near misses the rig's policy moved for 28% / 13% / 1.3%
 rig 23.7%, the human 36.0%) and of the clean twin's, which has no spread (with the
 velocity's error alone, and the twin's tracker then sampled at 50 Hz at most). With the
 position's error too and the tracker at its own 100 Hz, of 300 development near misses the
-rig's policy moves for 1.7% (3.3% without it), the human's for 3.0% (5.3%), every one but
-four passing within 6 cm, and the same 300 development throws are dodged."""
+rig's policy moves for 1.7% (3.3% without it), the human's for 3.0% (5.3%), all of the
+rig's and all but two of the human's passing within 6 cm, and the same 300 development
+throws are dodged."""
 THREAT_POINTS = 32
 """Points sampling the path's stretch near the body (about 4 cm apart for the envelope's
 throws; the decision agrees with 4,000 points over the whole flight but within 1 cm of the
@@ -73,8 +74,8 @@ class ThreatTest:
         ``radius`` (k,) m would pass the still body closer than ``THREAT_MARGIN_M``, less
         ``THREAT_SPREAD_Z`` standard errors of where they pass: ``position_sd`` (k,) m plus
         ``velocity_sd`` (k,) m/s (the estimate's, per axis) times the time until the
-        sphere is horizontally nearest the body (a bound: the two errors of a fit share
-        their sign along the arc)."""
+        sphere is horizontally nearest the body (a bound on the pass's standard error, and
+        a close one: a fit's two errors are correlated)."""
         gap = held_clearance(position, velocity, radius, self.center, self.reach,
                              (self.centers, self.rotations), self.shapes, THREAT_POINTS)
         ahead = self.center - position[:, :2]
