@@ -313,9 +313,8 @@ def _push(position: np.ndarray, velocity: np.ndarray, visible: np.ndarray, tick:
           latency: np.ndarray, compensated: np.ndarray, rate: np.ndarray, noise: np.ndarray,
           lost: np.ndarray, drawn: np.ndarray, dt: float, gravity: np.ndarray,
           pos: np.ndarray, vel: np.ndarray, vis: np.ndarray, next_sample: np.ndarray,
-          captured_at: np.ndarray,
-          captured: np.ndarray, held_pos: np.ndarray, held_vel: np.ndarray,
-          held_at: np.ndarray, samples: np.ndarray, held_sd: np.ndarray,
+          captured_at: np.ndarray, captured: np.ndarray, held_pos: np.ndarray,
+          held_vel: np.ndarray, held_at: np.ndarray, samples: np.ndarray, held_sd: np.ndarray,
           seen_pos: np.ndarray, seen_vel: np.ndarray, seen_vis: np.ndarray,
           seen_position_sd: np.ndarray, seen_velocity_sd: np.ndarray) -> None:
     """Advance ``SeenSphere`` one tick for every simulation (its arrays, in place)."""
