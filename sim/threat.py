@@ -43,7 +43,11 @@ velocity's error alone, and the twin's tracker then sampled at 50 Hz at most). W
 position's error too and the tracker at its own 100 Hz, of 300 development near misses the
 rig's policy moves for 1.7% (3.3% without it), the human's for 3.0% (5.3%), all of the
 rig's and all but two of the human's passing within 6 cm, and the same 300 development
-throws are dodged."""
+throws are dodged. A larger Z buys the last near misses with the dodges of a noisy
+tracker: at 2.5 and at 3 the rig's policy moves for 1 of those 300 near misses (5 at 2), the
+planner for 1 (2), but loses 5.9 / 7.7 points of 600 development throws at 30 Hz with 20 mm
+of noise (4.5 at 2), past the robustness target of 5; 4 for the position's error alone
+leaves 2 and 2 moving and loses 6.0."""
 THREAT_POINTS = 32
 """Points sampling the path's stretch near the body (about 4 cm apart for the envelope's
 throws; the decision agrees with 4,000 points over the whole flight but within 1 cm of the
