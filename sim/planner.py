@@ -82,7 +82,9 @@ PLANNER_FIXED_JOINTS = ("neck_yaw",)
 """Joints the candidate grid leaves at neutral (turning the head about the vertical moves
 no part out of a path), as ``tools/dodge_ceiling.py``'s grid does."""
 LEVELS = (-1.0, 0.0, 1.0)
-"""Action levels of each waist and neck joint in the candidate grid (their limits, neutral)."""
+"""Action levels of each waist and neck joint in the candidate grid (their limits, neutral).
+Halves too for the waist pitch and roll (2,025 candidates rather than 729) dodged 31.7% of
+300 development throws against 31.3%: the grid's resolution is not what limits the planner."""
 CROUCH_LEVELS = (0.0, 0.5, 1.0)
 """Crouch levels of the candidate grid. The half crouch keeps some dodges a damped servo
 cannot balance in full (``BALANCE_VARIANTS``): with it the planner dodged 33.0% of
