@@ -119,8 +119,9 @@ class LoopStats:
     per-tick ``compute_s`` (everything but the bus wait) and ``bus_s`` (read + write),
     ``samples`` tracker samples accepted, ``estimated_ticks`` ticks with a sphere,
     ``non_finite_ticks`` ticks whose policy output was not finite, ``off_balance_ticks``
-    ticks whose measured centre of mass was outside the support polygon (training's fall)
-    and ``first_off_balance_s`` s since the start when that first happened (None: never)."""
+    ticks whose measured centre of mass was outside the support polygon (training's fall),
+    ``first_off_balance_s`` s since the start when that first happened (None: never) and
+    ``guarded_ticks`` ticks the balance guard held the body (``sim.balance_guard``)."""
 
     ticks: int = 0
     overruns: int = 0
@@ -132,6 +133,7 @@ class LoopStats:
     non_finite_ticks: int = 0
     off_balance_ticks: int = 0
     first_off_balance_s: float | None = None
+    guarded_ticks: int = 0
 
     def percentile_ms(self, values: list[float], q: float) -> float:
         """Return the ``q``-th percentile of ``values`` (s) in ms (nan when empty)."""
@@ -203,6 +205,7 @@ def run_loop(rig: GuardedBackend, runner: PolicyRunner, feed: TrackerFeed,
         stats.bus_s.append((t1 - t0) + (t3 - t2))
         stats.samples += len(samples)
         stats.estimated_ticks += estimate is not None
+        stats.guarded_ticks += decision.guarded
         if decision.obs[COM_MARGIN] < 0:
             stats.off_balance_ticks += 1
             if stats.first_off_balance_s is None:
@@ -212,6 +215,7 @@ def run_loop(rig: GuardedBackend, runner: PolicyRunner, feed: TrackerFeed,
             "t": now - start, "obs": decision.obs, "action": decision.action,
             "target": decision.targets, "desired": decision.desired, "command": command,
             "q": state.positions, "qd": state.velocities, "faults": state.faults.astype(int),
+            "guarded": int(decision.guarded),
             "limited": report.limited.astype(int), "non_finite": report.non_finite.astype(int),
             "blind": report.blind.astype(int), "sphere": _estimate_record(estimate),
             "samples": len(samples), "tracker": [_sample_record(s, start) for s in samples],

@@ -7,7 +7,8 @@ Each tick, in training's order and with training's own functions:
    the estimated sphere (``SphereState(visible=False)`` when there is none);
 3. inference: the ONNX policy (or a baseline) gives the action (7,) and joint targets,
    replaced by the neutral pose while no sphere is seen, and while the one seen has not
-   yet threatened the still body (``ActionMap.hold_neutral``, ``sim.threat``);
+   yet threatened the still body (``ActionMap.hold_neutral``, ``sim.threat``), and by the
+   last command where the centre of mass heads out of the feet (``sim.balance_guard``);
 4. the servo profile (``ActionMap.step_setpoints``: speed and acceleration limits) from the
    last command sent and its velocity toward the targets, with the crouch kept
    coordinated: what the policy saw in training.
@@ -34,12 +35,14 @@ import numpy as np
 from hil.backend import JointState
 from hil.estimator import SphereEstimate
 from sim.actions import ACTION_NAMES
+from sim.balance_guard import guard_targets
 from sim.observation import OBSERVATION_NAMES, SphereState, observe, sphere_clearance
 from sim.policy import OnnxPolicy, Policy
 from sim.threat import ThreatTest
 from sim.twin import BodyPose, Twin
 
 _VISIBLE = OBSERVATION_NAMES.index("sphere_visible")
+_COM_MARGIN = OBSERVATION_NAMES.index("com_margin")
 INPUT_NAME = "obs"
 OUTPUT_NAMES = ("action", "joint_targets")
 """The exporter's graph: ``obs`` (batch, N_OBS) in; ``action`` (batch, 7), ``joint_targets``
@@ -58,8 +61,9 @@ class Decision:
     """One tick's policy output.
 
     ``obs`` (N_OBS,) float32; ``action`` (7,) the policy's; ``targets`` (n,) rad its joint
-    targets (neutral with no sphere seen); ``desired`` (n,) rad after the rate limit;
-    ``pose`` the measured body pose.
+    targets (neutral with no sphere seen, the last command where ``guarded``); ``desired``
+    (n,) rad after the rate limit; ``pose`` the measured body pose; ``guarded`` the balance
+    guard held the body (``sim.balance_guard``).
     """
 
     obs: np.ndarray
@@ -67,6 +71,7 @@ class Decision:
     targets: np.ndarray
     desired: np.ndarray
     pose: BodyPose
+    guarded: bool = False
 
     @property
     def finite(self) -> bool:
@@ -93,6 +98,9 @@ class PolicyRunner:
         self.engaged = False
         """The sphere seen now has threatened the still body since it was first seen: the
         policy acts (``sim.threat``); False again once no sphere is seen."""
+        self.previous_margin: float | None = None
+        """The centre of mass's margin, m, inside the support polygon at the last tick
+        (None before the first): the balance guard's (``sim.balance_guard``)."""
 
     def sphere_state(self, estimate: SphereEstimate | None) -> SphereState:
         """Return the observation's sphere for ``estimate`` (None: no sphere)."""
@@ -223,8 +231,15 @@ class PolicyRunner:
         # neutral, whatever the policy says; but a policy emitting NaN/inf is held and
         # stops the run, sphere or not.
         acting = bool(obs[_VISIBLE] > 0.5 and self.engaged)
+        margin = float(obs[_COM_MARGIN])
+        previous = margin if self.previous_margin is None else self.previous_margin
+        self.previous_margin = margin
+        guarded = False
         if np.isfinite(action).all() and np.isfinite(targets).all():
             targets = self.twin.actions.hold_neutral(targets, np.asarray(acting))
+            targets, held = guard_targets(targets, last_command, np.asarray(margin),
+                                          np.asarray(previous), dt)
+            guarded = bool(held)
         desired, _ = self.twin.actions.step_setpoints(last_command, last_velocity, targets, dt,
                                                       returning=np.asarray(not acting))
-        return Decision(obs, action, targets, desired, pose)
+        return Decision(obs, action, targets, desired, pose, guarded)

@@ -515,7 +515,8 @@ class _Progress:
             "bus_p99_ms": stats.percentile_ms(stats.bus_s, 99),
             "non_finite_ticks": stats.non_finite_ticks,
             "off_balance_ticks": stats.off_balance_ticks,
-            "first_off_balance_s": stats.first_off_balance_s, "code": self.code,
+            "first_off_balance_s": stats.first_off_balance_s,
+            "guarded_ticks": stats.guarded_ticks, "code": self.code,
             "message": self.message,
         }
         if self.rig is not None and self.rig.limiter is not None:

@@ -25,15 +25,19 @@ import mujoco
 import numpy as np
 from mujoco import batch as mjbatch
 
+from sim.balance_guard import guard_targets
 from sim.batch_observation import BatchLayout, observe_batch
 from sim.config import DodgeConfig
 from sim.geometry import held_clearance, path_samples, swept_contact
+from sim.observation import OBSERVATION_NAMES
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
 from sim.rewards import REWARD_TERMS, RewardBodies, held_clearance_potential
 from sim.step_outcome import OutcomeRules, step_outcome
 from sim.threat import ThreatTest
 from sim.throws import Throw, ThrowSampler
 from sim.twin import BodyPose, Twin
+
+COM_MARGIN = OBSERVATION_NAMES.index("com_margin")
 
 RUNNING, DODGED, HIT, FELL, TIMEOUT = 0, 1, 2, 3, 4
 OUTCOMES = ("running", "dodged", "hit", "fell", "timeout")
@@ -159,6 +163,10 @@ class DodgeTask:
         self.engaged = np.zeros(n, dtype=bool)
         """(n,) the sphere of the episode has been seen to threaten the body: the policy
         acts (``sim.threat``)."""
+        self.margin = np.zeros(n)
+        """(n,) m the centre of mass's margin inside the support polygon at the last
+        observation, and at the one before it (the balance guard's, ``sim.balance_guard``)."""
+        self.previous_margin = np.zeros(n)
         self.episode_totals = np.zeros((n, len(REWARD_TERMS)))
         """Each episode's sum of each reward term so far (n, 8), in ``REWARD_TERMS`` order."""
         self.episode_terms = {name: self.episode_totals[:, k]
@@ -233,6 +241,7 @@ class DodgeTask:
         self.episode_totals[ids] = 0.0
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         obs, pose, _ = self._observe(ids)
+        self.margin[ids] = self.previous_margin[ids] = obs[:, COM_MARGIN]
         self.end_pose.part_centers[ids] = pose.part_centers
         self.end_pose.part_rotations[ids] = pose.part_rotations
         return obs
@@ -334,6 +343,8 @@ class DodgeTask:
         self._engage(flying)
         acting = flying & self.engaged
         targets = twin.actions.hold_neutral(twin.actions.targets(action), acting)
+        start = self.act if self.commanded is None else self.commanded
+        targets, _ = guard_targets(targets, start, self.margin, self.previous_margin, self.dt)
         holding = ~acting
         if self.target_history.shape[1] > 1:  # the servos get the targets of delay ticks ago
             depth = self.target_history.shape[1]
@@ -345,7 +356,6 @@ class DodgeTask:
         if self.timestep is not None:
             tick = np.minimum(self.step_count, self.max_steps)
             self.timestep[:] = self.h * self.jitter[np.arange(n), tick]
-        start = self.act if self.commanded is None else self.commanded
         setpoint, self.setpoint_vel = twin.actions.step_setpoints(
             start, self.setpoint_vel, targets, self.dt, returning=holding)
         ctrl = (setpoint - start) / self.dt
@@ -413,8 +423,10 @@ class DodgeTask:
                                                    end_vel[flying], pose)
         passed, fell, term_array, reward = step_outcome(
             self.rules, pose, (self.qpos[:, qa:qa + 3], end_vel, self.radius),
-            flying, gaps, obs[:, 10], hit, hit_part, self.near_miss, self.potential, reached)
+            flying, gaps, obs[:, COM_MARGIN], hit, hit_part, self.near_miss, self.potential,
+            reached)
         self.episode_totals += term_array
+        self.previous_margin, self.margin = self.margin, obs[:, COM_MARGIN].astype(float)
         terms = {name: term_array[:, k] for k, name in enumerate(REWARD_TERMS)}
 
         self.step_count += 1

@@ -242,6 +242,13 @@ def test_a_centre_of_mass_outside_the_support_polygon_is_reported(tmp_path: Path
     assert result.summary["first_off_balance_s"] == result.ticks[off.index(True)]["t"]
     assert [r["name"] for r in result.log if r["kind"] == "event"] == ["ramp", "off_balance"]
     assert f"outside the support polygon in {sum(off)} ticks" in result.out
+    # The lean arrives as a drop of the margin: the balance guard holds the last command
+    # on that tick, and the log and the summary say so.
+    guarded = [t["guarded"] for t in result.ticks]
+    assert 1 <= sum(guarded) == result.summary["guarded_ticks"]
+    assert guarded.index(1) == off.index(True)
+    assert (f"balance guard: held the body where its centre of mass headed out of the feet "
+            f"in {sum(guarded)} ticks") in result.out
 
 
 def test_a_file_that_is_not_onnx_is_refused(tmp_path: Path, capsys) -> None:

@@ -147,6 +147,9 @@ def _summary_text(outcome: RunOutcome) -> str:
         lines.append(f"balance: the centre of mass was outside the support polygon in "
                      f"{summary['off_balance_ticks']} ticks, first at "
                      f"{summary['first_off_balance_s']:.2f} s (training counts that as a fall)")
+    if summary["guarded_ticks"]:
+        lines.append(f"balance guard: held the body where its centre of mass headed out of "
+                     f"the feet in {summary['guarded_ticks']} ticks")
     if summary["non_finite_ticks"]:
         lines.append(f"policy output not finite in {summary['non_finite_ticks']} ticks (held)")
     exit_report = summary.get("exit")
