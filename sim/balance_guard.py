@@ -15,10 +15,10 @@ training, in evaluation and on the rig alike, after the threat gate and the neut
 (``ActionMap.hold_neutral``).
 
 Measured on the development throws (``--random 600 --seed 7``), guard against none: the
-planner's DAgger student (a fresh actor each round) fell on 60 of them at twice the
-damping, on none guarded (21.5% -> 22.7% dodged; clean 25.7% -> 24.7%); a joint classifier
-over the planner's poses fitted on the same rounds, 20 -> 0 (27.0% -> 28.0%; clean 28.8% ->
-29.0%). The human's policy fell on 17 throws over the robustness matrix, on 5 guarded (at
+planner's DAgger students fell on 45 (the recipe's) and 60 (a fresh actor each round) of
+them at twice the damping, on none guarded (20.3% -> 21.7% and 21.5% -> 22.7% dodged;
+clean 22.7% -> 23.0% and 25.7% -> 24.7%); a joint classifier over the planner's poses
+fitted on the same rounds, 20 -> 0 (27.0% -> 28.0%; clean 28.8% -> 29.0%). The human's policy fell on 17 throws over the robustness matrix, on 5 guarded (at
 twice the damping 3 -> 0, kp x1.3 3 -> 0, a 30 Hz tracker with 20 mm 3 -> 1), dodging as
 many or more under every change; the rig's policy fell on none either way and dodged within
 a throw or two of the same. Tried first at the policy's output, which cannot guard the way
