@@ -1,7 +1,7 @@
 """Plots of one run log (``hil plot LOG --out DIR``): what the joints, the limiter, the
 tracker and the clock did, tick by tick.
 
-Four PNGs, each a function of a ``RunRecord`` (``hil.runlog.read_run``) and the rig
+Five PNGs, each a function of a ``RunRecord`` (``hil.runlog.read_run``) and the rig
 description the run used:
 
 - ``joints_vs_limits.png``: each joint's measured angle (deg) inside its position limits;
@@ -12,6 +12,9 @@ description the run used:
   arrived each tick, and each throw's outcome;
 - ``tick_timing.png``: the interval between ticks against the period, and each tick's
   compute time (ms), overruns marked.
+- ``balance.png``: the centre of mass's margin inside the support polygon (cm) against
+  the balance guard's floor and the polygon's edge, the ticks the guard held the body
+  marked, and each throw's outcome.
 
 matplotlib (the ``train`` extra) draws them without a display: figures are rendered by
 the Agg canvas, never through ``pyplot``.
@@ -26,10 +29,11 @@ from typing import Any
 import numpy as np
 
 from hil.runlog import RunRecord
+from sim.balance_guard import GUARD_MARGIN_M
 from sim.description import Description
 
 PLOT_FILES = ("joints_vs_limits.png", "commanded_vs_measured.png", "tracker_vs_estimate.png",
-              "tick_timing.png")
+              "tick_timing.png", "balance.png")
 LIMIT_COLOUR = "#c0392b"
 MEASURED_COLOUR = "#1f4e79"
 COMMAND_COLOUR = "#e67e22"
@@ -101,6 +105,20 @@ def plot_commanded_vs_measured(record: RunRecord, out: Path) -> Path:
     return out
 
 
+def _mark_outcomes(record: RunRecord, axes: list[Any]) -> None:
+    """Draw each throw's outcome of ``record`` as a vertical line on ``axes``, labelled on
+    the first."""
+    for event in record.events:
+        if event.get("name") != "outcome":
+            continue
+        hit = event.get("hit_part")
+        for axis in axes:
+            axis.axvline(event["t"], color=LIMIT_COLOUR if hit else "#27ae60", ls=":", lw=1)
+        axes[0].annotate(f"HIT {hit}" if hit else "dodged", (event["t"], 1.0),
+                         xycoords=("data", "axes fraction"), fontsize=7, ha="right",
+                         va="top", rotation=90)
+
+
 def plot_tracker_vs_estimate(record: RunRecord, out: Path) -> Path:
     """Write the tracker's samples, the sphere estimate, the samples per tick and the
     outcomes to ``out``; return ``out``.
@@ -123,15 +141,7 @@ def plot_tracker_vs_estimate(record: RunRecord, out: Path) -> Path:
                         lw=1)
     samples_axis.set_ylabel("tracker samples")
     samples_axis.set_xlabel("time (s)")
-    for event in record.events:
-        if event.get("name") != "outcome":
-            continue
-        hit = event.get("hit_part")
-        for axis in axes[:, 0]:
-            axis.axvline(event["t"], color=LIMIT_COLOUR if hit else "#27ae60", ls=":", lw=1)
-        axes[0, 0].annotate(f"HIT {hit}" if hit else "dodged", (event["t"], 1.0),
-                            xycoords=("data", "axes fraction"), fontsize=7, ha="right",
-                            va="top", rotation=90)
+    _mark_outcomes(record, list(axes[:, 0]))
     estimated = int(np.isfinite(record.sphere_p[:, 0]).sum())
     figure.suptitle(f"Tracker vs estimate: {record.path.name} ({int(record.samples.sum())} "
                     f"samples, an estimate in {estimated} of {len(record.t)} ticks)")
@@ -166,10 +176,35 @@ def plot_tick_timing(record: RunRecord, out: Path) -> Path:
     return out
 
 
+def plot_balance(record: RunRecord, out: Path) -> Path:
+    """Write the centre of mass's margin (cm), the guard's floor, the polygon's edge, the
+    guarded ticks and the outcomes to ``out``; return ``out``."""
+    figure, axes = _figure(1, 1, 3.0)
+    axis = axes[0, 0]
+    margin_cm = record.com_margin * 100
+    axis.plot(record.t, margin_cm, color=MEASURED_COLOUR, lw=1.2, label="margin")
+    axis.axhline(GUARD_MARGIN_M * 100, color=TARGET_COLOUR, ls="--", lw=1,
+                 label="the balance guard's floor")
+    axis.axhline(0.0, color=LIMIT_COLOUR, ls="--", lw=1, label="the polygon's edge (a fall)")
+    if record.guarded.any():
+        axis.plot(record.t[record.guarded], margin_cm[record.guarded], "o",
+                  color=COMMAND_COLOUR, ms=3, label="guard held the body")
+    axis.set_ylabel("centre of mass inside the feet (cm)")
+    axis.set_xlabel("time (s)")
+    axis.legend(fontsize=7, loc="lower left")
+    _mark_outcomes(record, [axis])
+    off = int((record.com_margin < 0).sum())
+    figure.suptitle(f"Balance: {record.path.name} ({int(record.guarded.sum())} ticks guarded, "
+                    f"{off} outside the polygon)")
+    figure.savefig(out, dpi=90)
+    return out
+
+
 def plot_run(record: RunRecord, desc: Description, out_dir: Path) -> list[Path]:
-    """Write the four plots of ``record`` into ``out_dir``; return their paths."""
+    """Write the five plots of ``record`` into ``out_dir``; return their paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    joints, commands, tracker, timing = (out_dir / name for name in PLOT_FILES)
+    joints, commands, tracker, timing, balance = (out_dir / name for name in PLOT_FILES)
     return [plot_joints_vs_limits(record, desc, joints),
             plot_commanded_vs_measured(record, commands),
-            plot_tracker_vs_estimate(record, tracker), plot_tick_timing(record, timing)]
+            plot_tracker_vs_estimate(record, tracker), plot_tick_timing(record, timing),
+            plot_balance(record, balance)]

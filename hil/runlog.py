@@ -13,7 +13,8 @@ A file of JSON lines (``*.log.jsonl``). Each line has ``"kind"``:
   limiter's flags, ``sphere`` the estimate the policy saw (``{"p": [3], "v": [3], "r"}``)
   or null, ``samples`` tracker samples accepted this tick and ``tracker`` those samples
   (``[{"t", "p": [3], "r"}, ...]``: arrival s since the start, position m, radius m or
-  null), ``compute_s`` s the tick's work without the bus, ``overrun`` 0/1;
+  null), ``compute_s`` s the tick's work without the bus, ``overrun`` 0/1, ``guarded`` 0/1
+  the balance guard held the body (``sim.balance_guard``; absent in older logs);
 - ``event``: ``name`` (``ramp``, ``throw``, ``outcome``, ``fault``, ``exit``...) and its fields;
 - ``summary`` (last line of a run that ended, however it ended): the end-of-run figures.
 
@@ -202,7 +203,10 @@ class RunRecord:
     rad; ``qd`` (n, n_joints) rad/s; ``limited``, ``non_finite``, ``blind``, ``faults``
     (n, n_joints) bool; ``sphere_p`` (n, 3) m and ``sphere_r`` (n,) m, the estimate the
     policy saw, NaN in ticks without one; ``samples`` (n,) tracker samples accepted;
-    ``compute_s`` (n,) s; ``overrun`` (n,) bool. Every tracker sample of the run, in
+    ``compute_s`` (n,) s; ``overrun`` (n,) bool; ``com_margin`` (n,) m the centre of mass's
+    margin inside the support polygon as the policy saw it (NaN in a log whose header names
+    no such observation); ``guarded`` (n,) bool the balance guard held the body (False in
+    a log written before the guard). Every tracker sample of the run, in
     arrival order: ``tracker_t`` (m,) s its arrival since the start and ``tracker_p``
     (m, 3) m its position (none in a log written before samples were logged). ``events``
     in order; ``summary`` None for a run that did not end (a kill).
@@ -225,6 +229,8 @@ class RunRecord:
     samples: np.ndarray
     compute_s: np.ndarray
     overrun: np.ndarray
+    com_margin: np.ndarray
+    guarded: np.ndarray
     tracker_t: np.ndarray
     tracker_p: np.ndarray
     events: tuple[dict[str, Any], ...]
@@ -293,6 +299,11 @@ def read_run(path: Path) -> RunRecord:
             columns[name] = np.array([r[name] for r in ticks], dtype=float)
         columns["samples"] = np.array([r["samples"] for r in ticks], dtype=int)
         columns["overrun"] = np.array([r["overrun"] for r in ticks], dtype=bool)
+        names = header.get("observation_names") or ()
+        margin = names.index("com_margin") if "com_margin" in names else None
+        columns["com_margin"] = np.array(
+            [r["obs"][margin] if margin is not None else np.nan for r in ticks], dtype=float)
+        columns["guarded"] = np.array([r.get("guarded", 0) for r in ticks], dtype=bool)
         spheres = [r["sphere"] for r in ticks]
         columns["sphere_p"] = np.array([s["p"] if s else [np.nan] * 3 for s in spheres],
                                        dtype=float).reshape(len(ticks), 3)

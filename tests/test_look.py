@@ -12,7 +12,7 @@ import pytest
 from hil.cli import main
 from hil.plots import PLOT_FILES
 from hil.replay import ReplayScene
-from hil.runlog import RunLogReadError, read_run
+from hil.runlog import RunLogReadError, read_log, read_run
 from sim.twin import Twin
 
 
@@ -36,6 +36,12 @@ def test_the_log_reads_back_as_arrays_tick_by_tick(run_log: Path) -> None:
     assert np.isnan(record.sphere_r[~seen]).all()
     assert [e["name"] for e in record.events].count("outcome") == 2
     assert record.summary is not None and record.summary["ticks"] == n
+    # The centre of mass's margin as the policy saw it, and the balance guard's ticks.
+    np.testing.assert_array_equal(record.com_margin, [r["obs"][10] for r in read_log(run_log)
+                                                      if r.get("kind") == "tick"])
+    assert record.com_margin.min() > 0
+    assert record.guarded.dtype == bool
+    assert record.guarded.sum() == record.summary["guarded_ticks"]
 
 
 def test_the_log_holds_the_tracker_samples_and_the_estimate_lies_on_them(run_log: Path) -> None:
@@ -82,7 +88,7 @@ def test_what_is_not_a_run_log_is_named(tmp_path: Path) -> None:
         read_run(header_only)
 
 
-def test_plot_writes_the_four_pngs(run_log: Path, tmp_path: Path,
+def test_plot_writes_the_five_pngs(run_log: Path, tmp_path: Path,
                                    capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "plots"
     assert main(["plot", str(run_log), "--out", str(out)]) == 0
@@ -90,7 +96,7 @@ def test_plot_writes_the_four_pngs(run_log: Path, tmp_path: Path,
     for name in PLOT_FILES:
         data = (out / name).read_bytes()
         assert data.startswith(b"\x89PNG") and len(data) > 20_000, name
-    assert f"wrote 4 plots of {len(read_run(run_log).t)} ticks to {out}" in capsys.readouterr().out
+    assert f"wrote 5 plots of {len(read_run(run_log).t)} ticks to {out}" in capsys.readouterr().out
 
 
 def test_the_replay_poses_the_twin_as_the_log_says(run_log: Path, rig: Twin) -> None:
