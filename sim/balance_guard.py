@@ -18,10 +18,11 @@ Measured on the development throws (``--random 600 --seed 7``), guard against no
 planner's DAgger students fell on 45 (the recipe's) and 60 (a fresh actor each round) of
 them at twice the damping, on none guarded (20.3% -> 21.7% and 21.5% -> 22.7% dodged;
 clean 22.7% -> 23.0% and 25.7% -> 24.7%); a joint classifier over the planner's poses
-fitted on the same rounds, 20 -> 0 (27.0% -> 28.0%; clean 28.8% -> 29.0%). The human's policy fell on 17 throws over the robustness matrix, on 5 guarded (at
-twice the damping 3 -> 0, kp x1.3 3 -> 0, a 30 Hz tracker with 20 mm 3 -> 1), dodging as
-many or more under every change; the rig's policy fell on none either way and dodged within
-a throw or two of the same. Tried first at the policy's output, which cannot guard the way
+fitted on the same rounds, 20 -> 0 (27.0% -> 28.0%; clean 28.8% -> 29.0%). The human's
+policy fell on 17 throws over the robustness matrix, on 5 guarded (at twice the damping 3
+-> 0, kp x1.3 3 -> 0, a 30 Hz tracker with 20 mm 3 -> 1), dodging as many or more under
+every change; the rig's policy fell on none either way and dodged within a throw or two of
+the same. Tried first at the policy's output, which cannot guard the way
 back to neutral: holding the waist and neck alone left the student's 60 falls (the crouch
 going on carries the centre of mass forward too); holding every joint at its measured angle
 with no lookahead, 32, at 3 cm 19; with the 0.1 s lookahead at 1-2 cm, 1-2. Targets at the

@@ -167,6 +167,8 @@ class DodgeTask:
         """(n,) m the centre of mass's margin inside the support polygon at the last
         observation, and at the one before it (the balance guard's, ``sim.balance_guard``)."""
         self.previous_margin = np.zeros(n)
+        self.guarded = np.zeros(n, dtype=bool)
+        """(n,) the balance guard held the body at the last step."""
         self.episode_totals = np.zeros((n, len(REWARD_TERMS)))
         """Each episode's sum of each reward term so far (n, 8), in ``REWARD_TERMS`` order."""
         self.episode_terms = {name: self.episode_totals[:, k]
@@ -242,6 +244,7 @@ class DodgeTask:
         self.batch.forward(ids, stage=mujoco.mjtStage.mjSTAGE_POS)
         obs, pose, _ = self._observe(ids)
         self.margin[ids] = self.previous_margin[ids] = obs[:, COM_MARGIN]
+        self.guarded[ids] = False
         self.end_pose.part_centers[ids] = pose.part_centers
         self.end_pose.part_rotations[ids] = pose.part_rotations
         return obs
@@ -344,7 +347,8 @@ class DodgeTask:
         acting = flying & self.engaged
         targets = twin.actions.hold_neutral(twin.actions.targets(action), acting)
         start = self.act if self.commanded is None else self.commanded
-        targets, _ = guard_targets(targets, start, self.margin, self.previous_margin, self.dt)
+        targets, self.guarded = guard_targets(targets, start, self.margin,
+                                              self.previous_margin, self.dt)
         holding = ~acting
         if self.target_history.shape[1] > 1:  # the servos get the targets of delay ticks ago
             depth = self.target_history.shape[1]

@@ -5,11 +5,13 @@ closest approach, the clearance (closest gap between the sphere and any part, m;
 for a hit), the effort (total joint travel, rad), the peak joint speed as a fraction of
 its limit and how long any joint moved faster than its limit (s), the RMS jerk (rad/s³),
 the time to return to the neutral pose after a dodge, the peak excursion of any joint from
-the still pose (rad), and how the throw meets a body that holds still
+the still pose (rad), how long the balance guard held the body (``sim.balance_guard``), and
+how the throw meets a body that holds still
 (``sim.throw_families.still_paths``: the flight time to the first touch or the closest
 approach, the least gap, the part it would hit first). The summary: dodge rate over the
 throws that would hit a still body, with a 95% Wilson interval, hits by part, a
-vulnerability-weighted hit score, balance failures, mean effort, peak speed and the share
+vulnerability-weighted hit score, balance failures and the throws the balance guard held
+the body in, mean effort, peak speed and the share
 of ticks over the speed limit, the share of dodges back at neutral within 1 s of the
 pass; for throws that miss the still body (near misses), the share that moved a joint
 more than 3° (needless motion); the dodge rate per target part, the upper body, side and
@@ -81,6 +83,8 @@ class ThrowResult:
     """When the sphere would touch the still body (or pass closest to it), after launch."""
     still_gap_m: float | None = None
     """The least gap between the sphere and the still body (negative: it would be hit)."""
+    guarded_s: float = 0.0
+    """How long the balance guard held the body during the episode (``sim.balance_guard``)."""
     trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)), repr=False)
     """Joint positions (steps, n_joints) rad from the start of the episode."""
 
@@ -163,6 +167,7 @@ def _run_chunk(twin: Twin, config: DodgeConfig, policy: Policy, throws: list[Thr
     outcome = np.zeros(n, dtype=int)
     hit_part = np.full(n, -1)
     clearance = np.full(n, np.inf)
+    guarded = np.zeros(n, dtype=int)  # steps the balance guard held each body
     running = np.ones(n, dtype=bool)
     step = 0
     while running.any():
@@ -174,6 +179,7 @@ def _run_chunk(twin: Twin, config: DodgeConfig, policy: Policy, throws: list[Thr
         result = task.step(np.where(running[:, None], action, 0.0))
         step += 1
         obs = result.obs
+        guarded += running & task.guarded
         q.append(task.qpos[:, twin.joint_qpos].copy())
         speed.append(np.abs(task.qvel[:, twin.joint_dof]) / twin.desc.max_speed)
         gap = np.where(task.launched & (passed_step < 0), task.last_gap, np.inf)
@@ -198,15 +204,17 @@ def _run_chunk(twin: Twin, config: DodgeConfig, policy: Policy, throws: list[Thr
     return [_measure(twin, task, throws[i], offset + i, trajectory[i, :done_step[i] + 1],
                      speeds[i, :done_step[i] + 1], OUTCOMES[outcome[i]], int(hit_part[i]),
                      float(clearance[i]), (closest_step[i] - task.launch_step[i]) * dt,
-                     int(passed_step[i]), dt) for i in range(n)]
+                     int(passed_step[i]), int(guarded[i]), dt) for i in range(n)]
 
 
 def _measure(twin: Twin, task: DodgeTask, throw: Throw, index: int, traj: np.ndarray,
              speed: np.ndarray, outcome: str, hit_part: int, clearance: float,
-             closest_s: float, passed_step: int, dt: float) -> ThrowResult:
+             closest_s: float, passed_step: int, guarded_steps: int, dt: float
+             ) -> ThrowResult:
     """Measure one episode from its joint positions ``traj`` (steps + 1, n_joints) rad and
     joint speeds ``speed`` (steps + 1, n_joints) as fractions of their limits, both sampled
-    at the start and after every control step of ``dt`` s."""
+    at the start and after every control step of ``dt`` s, and the ``guarded_steps`` the
+    balance guard held the body."""
     effort = float(np.abs(np.diff(traj, axis=0)).sum())
     jerk = np.diff(traj, n=3, axis=0) / dt**3 if len(traj) > 3 else np.zeros((1, traj.shape[1]))
     back: float | None = None
@@ -223,7 +231,8 @@ def _measure(twin: Twin, task: DodgeTask, throw: Throw, index: int, traj: np.nda
         over_speed_s=round(float((speed > 1.0).any(axis=1).sum() * dt), 4),
         jerk_rms_rad_s3=round(float(np.sqrt(np.mean(jerk**2))), 3), return_time_s=back,
         peak_excursion_rad=round(float(np.abs(traj - twin.still_q).max()), 5),
-        duration_s=round((len(traj) - 1) * dt, 4), trajectory=traj,
+        duration_s=round((len(traj) - 1) * dt, 4), guarded_s=round(guarded_steps * dt, 4),
+        trajectory=traj,
     )
 
 
@@ -258,6 +267,7 @@ def summarize(results: list[ThrowResult], twin: Twin) -> dict[str, Any]:
         "hits_by_part": dict(Counter(r.hit_part for r in hits)),
         "hit_score": round(sum(weight[r.hit_part] for r in hits) / n, 4) if n else 0.0,
         "balance_failures": sum(r.outcome == OUTCOMES[FELL] for r in results),
+        "guarded_throws": sum(r.guarded_s > 0 for r in results),
         "timeouts": sum(r.outcome == "timeout" for r in results),
         "mean_effort_rad": round(float(np.mean([r.effort_rad for r in results])), 4),
         "mean_peak_speed_fraction": round(float(np.mean([r.peak_speed_fraction
@@ -311,6 +321,7 @@ METRIC_LABELS = {
     "hits_by_part": "hits by part",
     "hit_score": "hit score (vulnerability-weighted, 0-1)",
     "balance_failures": "falls",
+    "guarded_throws": "throws the balance guard held the body in",
     "timeouts": "timeouts (sphere never past)",
     "mean_effort_rad": "effort: joint travel per throw (rad)",
     "mean_peak_speed_fraction": "peak joint speed / limit, mean",

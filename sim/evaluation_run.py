@@ -276,9 +276,9 @@ def robustness_table(matrix: dict[str, dict[str, Any]], names: list[str],
     return "\n".join(lines)
 
 
-_ROWS = ("dodge_rate", "dodge_rate_ci95", "hit_score", "balance_failures", "mean_effort_rad",
-         "mean_peak_speed_fraction", "max_peak_speed_fraction", "over_speed_tick_fraction",
-         "mean_return_time_s", "dodges_back_in_1s")
+_ROWS = ("dodge_rate", "dodge_rate_ci95", "hit_score", "balance_failures", "guarded_throws",
+         "mean_effort_rad", "mean_peak_speed_fraction", "max_peak_speed_fraction",
+         "over_speed_tick_fraction", "mean_return_time_s", "dodges_back_in_1s")
 _NEAR_ROWS = ("near_misses", "needless_motion_rate", "needless_motion_ci95", "near_misses_hit")
 _LABEL_WIDTH = 52
 _CELL_WIDTH = 22

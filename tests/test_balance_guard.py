@@ -13,6 +13,7 @@ from sim import dodge
 from sim.balance_guard import GUARD_LOOKAHEAD_S, GUARD_MARGIN_M, guard_targets
 from sim.config import load_config
 from sim.dodge import FELL, DodgeTask
+from sim.evaluate import run_throws, summarize
 from sim.observation import OBSERVATION_NAMES
 from sim.perturbation import Perturbation
 from sim.policy import load_policy
@@ -78,6 +79,29 @@ def test_a_policy_asking_for_a_motion_out_of_balance_does_not_fall(
     monkeypatch.setattr(dodge, "guard_targets", lambda targets, *_: (targets, None))
     fell, least, _ = _run_leaning(rig)
     assert fell.sum() >= 8 and least.min() < 0.0
+
+
+def test_evaluation_counts_the_throws_the_guard_held(rig: Twin) -> None:
+    # The leaning policy through the evaluation: the guard holds the body in most throws
+    # (one may be hit before its lean gets far), none falls, and the summary says so.
+    action = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0], dtype=np.float32)
+
+    class Leaning:
+        name = "leaning"
+
+        def __call__(self, obs: np.ndarray) -> np.ndarray:
+            return np.repeat(action[None], len(obs), axis=0)
+
+    config = load_config("rig")
+    still = rig.still_pose
+    sampler = ThrowSampler(dataclasses.replace(config.throws, near_miss_fraction=0.0),
+                           rig.shapes, (still.part_centers, still.part_rotations))
+    results = run_throws(rig, config, Leaning(), sampler.sample_many(
+        np.random.default_rng(5), 8), nthread=1, perturbation=Perturbation(damping_scale=2.0))
+    held = sum(r.guarded_s > 0 for r in results)
+    summary = summarize(results, rig)
+    assert held >= 6 and summary["guarded_throws"] == held
+    assert summary["balance_failures"] == 0
 
 
 def test_the_runtime_holds_the_last_command_when_the_margin_runs_out(rig: Twin) -> None:

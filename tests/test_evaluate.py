@@ -37,7 +37,8 @@ def test_effort_speed_jerk_and_return_time_of_a_hand_made_trajectory(rig: Twin) 
     speed[6, rig.desc.joint_names.index("neck_yaw")] = 1.0
     task = DodgeTask(rig, load_config("rig"), 1)
     result = _measure(rig, task, THROW, 0, traj, speed, "dodged", -1, 0.05, 0.3,
-                      passed_step=20, dt=dt)
+                      passed_step=20, guarded_steps=3, dt=dt)
+    assert result.guarded_s == pytest.approx(3 * dt)
     assert result.peak_speed_fraction == pytest.approx(1.1)
     assert result.over_speed_s == pytest.approx(3 * dt)
     assert result.effort_rad == pytest.approx(0.4)
@@ -47,20 +48,23 @@ def test_effort_speed_jerk_and_return_time_of_a_hand_made_trajectory(rig: Twin) 
     assert result.jerk_rms_rad_s3 == pytest.approx(np.sqrt(np.mean(jerk**2) / 12), rel=1e-3)
 
 
-def _result(outcome: str, part: str = "", clearance: float = 0.1) -> ThrowResult:
+def _result(outcome: str, part: str = "", clearance: float = 0.1,
+            guarded_s: float = 0.0) -> ThrowResult:
     return ThrowResult(0, "head", "front", outcome, part, 0.3, clearance, 1.0, 0.5, 0.0, 10.0,
-                       None)
+                       None, guarded_s=guarded_s)
 
 
 def test_summary_counts_and_vulnerability_weighted_score(rig: Twin) -> None:
-    results = [_result("dodged"), _result("dodged"), _result("hit", "head", -0.01),
-               _result("hit", "left_foot", -0.02), _result("fell")]
+    results = [_result("dodged"), _result("dodged", guarded_s=0.04),
+               _result("hit", "head", -0.01), _result("hit", "left_foot", -0.02),
+               _result("fell", guarded_s=0.1)]
     s = summarize(results, rig)
     assert s["dodge_rate"] == pytest.approx(0.4)
     assert s["hits_by_part"] == {"head": 1, "left_foot": 1}
     # head (rank 1 of 5) weighs 5/5, a foot (rank 5) 1/5; averaged over 5 throws
     assert s["hit_score"] == pytest.approx((1.0 + 0.2) / 5)
     assert s["balance_failures"] == 1
+    assert s["guarded_throws"] == 2
     assert s["median_clearance_dodged_m"] == pytest.approx(0.1)
 
 
