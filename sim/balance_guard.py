@@ -29,8 +29,10 @@ with no lookahead, 32, at 3 cm 19; with the 0.1 s lookahead at 1-2 cm, 1-2. Targ
 measured angles rather than the last command let the joints sag under gravity tick after
 tick (the student fell on 221 of the 600 clean throws). Targets latched at the angles
 measured when the guard first holds (the joints stop sooner than at the last command, which
-runs ahead of them) fell more on the human's development throws: 5 at mass x1.2 against 2,
-0 at twice the damping and at 30 Hz with 20 mm against 0 and 1 (not kept). What the guard
+runs ahead of them) fell as often on the human's development throws: its policy 5 at mass
+x1.2 against 2, 0 at twice the damping and at 30 Hz with 20 mm against 0 and 1; its
+planner 2 and 5 at 60 Hz with 10 mm and at 30 Hz with 20 mm against 1 and 9 (12 falls
+against 13; not kept: the last command needs no state). What the guard
 cannot stop is a sag: a heavier body whose knees and ankles give under it while every
 target holds, which only a motion back over the feet would save. It costs about 30 us a
 step of 256 simulations (a training step takes about 26 ms).
