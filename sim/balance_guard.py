@@ -46,7 +46,11 @@ GUARD_MARGIN_M = 0.02
 """The margin, m, of the centre of mass inside the support polygon that the guard keeps."""
 GUARD_LOOKAHEAD_S = 0.1
 """How far ahead, s, the margin's last change is extrapolated: about how long the servos
-take to brake from a dodge's speed."""
+take to brake from a dodge's speed. At 0.2 s (the development throws) the human's planner
+fell on 2 rather than 9 at 30 Hz with 20 mm, its policy dodging within 0.5 points of the
+same; but the rig's planner dodged 32.5% clean rather than 34.8% and the rig's students a
+point fewer. The human's joints lag their setpoints longer than the rig's: a lookahead per
+description is the next thing to try."""
 
 
 def guard_targets(targets: np.ndarray, hold: np.ndarray, margin: np.ndarray,
