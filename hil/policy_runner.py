@@ -35,7 +35,7 @@ import numpy as np
 from hil.backend import JointState
 from hil.estimator import SphereEstimate
 from sim.actions import ACTION_NAMES
-from sim.balance_guard import guard_targets
+from sim.balance_guard import GUARD_LOOKAHEAD_S, guard_targets
 from sim.observation import OBSERVATION_NAMES, SphereState, observe, sphere_clearance
 from sim.policy import OnnxPolicy, Policy
 from sim.threat import ThreatTest
@@ -83,11 +83,14 @@ class PolicyRunner:
     """Runs ``policy`` for the rig of ``twin`` (its model is the kinematics engine).
 
     ``default_radius_m`` m: the sphere radius the observation uses when the tracker does
-    not report one.
+    not report one; ``guard_lookahead_s`` s the balance guard's lookahead (the task config's
+    ``episode.guard_lookahead_s``).
     """
 
-    def __init__(self, policy: Policy, twin: Twin, default_radius_m: float) -> None:
+    def __init__(self, policy: Policy, twin: Twin, default_radius_m: float,
+                 guard_lookahead_s: float = GUARD_LOOKAHEAD_S) -> None:
         self.policy = policy
+        self.guard_lookahead_s = guard_lookahead_s
         self.twin = twin
         self.default_radius_m = default_radius_m
         self.neutral_com_z = float(twin.pose(np.zeros(twin.n_joints)).com[2])
@@ -238,7 +241,7 @@ class PolicyRunner:
         if np.isfinite(action).all() and np.isfinite(targets).all():
             targets = self.twin.actions.hold_neutral(targets, np.asarray(acting))
             targets, held = guard_targets(targets, last_command, np.asarray(margin),
-                                          np.asarray(previous), dt)
+                                          np.asarray(previous), dt, self.guard_lookahead_s)
             guarded = bool(held)
         desired, _ = self.twin.actions.step_setpoints(last_command, last_velocity, targets, dt,
                                                       returning=np.asarray(not acting))

@@ -301,7 +301,8 @@ def prepare(options: RunOptions, backend: Backend | None = None) -> PreparedRun:
     twin = Twin(desc)
     policy = _load_policy(options.policy, desc)
     task = load_config(desc.name)
-    runner = PolicyRunner(policy, twin, float(np.mean(task.throws.radius_m)))
+    runner = PolicyRunner(policy, twin, float(np.mean(task.throws.radius_m)),
+                          task.episode.guard_lookahead_s)
     try:
         runner.probe()  # before the backend exists: a bad policy never gets torque
     except PolicyProbeError as exc:

@@ -45,25 +45,29 @@ import numpy as np
 GUARD_MARGIN_M = 0.02
 """The margin, m, of the centre of mass inside the support polygon that the guard keeps."""
 GUARD_LOOKAHEAD_S = 0.1
-"""How far ahead, s, the margin's last change is extrapolated: about how long the servos
-take to brake from a dodge's speed. At 0.2 s (the development throws) the human's planner
-fell on 2 rather than 9 at 30 Hz with 20 mm, its policy dodging within 0.5 points of the
-same; but the rig's planner dodged 32.5% clean rather than 34.8% and the rig's students a
-point fewer. The human's joints lag their setpoints longer than the rig's: a lookahead per
-description is the next thing to try."""
+"""How far ahead, s, the margin's last change is extrapolated by default: about how long
+the servos take to brake from a dodge's speed. A task config sets its own
+(``episode.guard_lookahead_s``: a rig whose servos brake more slowly wants more); both
+shipped ones keep 0.1. At 0.2 s (the development throws) the rig's planner dodged 32.5%
+clean rather than 34.8% and the rig's students a point fewer; the human's planner fell on
+3 over the robustness matrix rather than 10 (2 rather than 9 at 30 Hz with 20 mm) but
+dodged a point fewer clean and under most changes (46.2% against 47.2%), and the human's
+policy fell on 7 rather than 5, dodging 0.2-0.7 points fewer under most changes."""
 
 
 def guard_targets(targets: np.ndarray, hold: np.ndarray, margin: np.ndarray,
-                  previous_margin: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+                  previous_margin: np.ndarray, dt: float,
+                  lookahead_s: float = GUARD_LOOKAHEAD_S) -> tuple[np.ndarray, np.ndarray]:
     """Return the guarded targets (..., n) rad and which rows (...,) bool were guarded.
 
     ``targets`` (..., n) rad are the joint targets of the tick; ``hold`` (..., n) rad the
     targets that stop the body where it is (a non-finite one keeps its target); ``margin`` and
     ``previous_margin`` (...,) m the centre of mass's margin inside the support polygon now
-    and one tick of ``dt`` s before (non-finite: not guarded).
+    and one tick of ``dt`` s before (non-finite: not guarded); ``lookahead_s`` s how far
+    ahead the margin's change is extrapolated (the task config's ``guard_lookahead_s``).
     """
     change = np.asarray(margin) - np.asarray(previous_margin)
-    ahead = margin + change * (GUARD_LOOKAHEAD_S / dt)
+    ahead = margin + change * (lookahead_s / dt)
     guarded = (change < 0) & (ahead < GUARD_MARGIN_M)
     held = np.where(np.isfinite(hold), hold, targets)
     return np.where(guarded[..., None], held, targets), guarded

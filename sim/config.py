@@ -13,6 +13,7 @@ from typing import Any
 
 import yaml
 
+from sim.balance_guard import GUARD_LOOKAHEAD_S
 from sim.resources import shipped
 from sim.rewards import RewardConfig
 from sim.throws import NamedThrowConfig, ThrowConfig
@@ -29,11 +30,14 @@ class EpisodeConfig:
     settle_s: float = 0.3
     time_limit_s: float = 2.5
     pass_clearance_m: float = 0.25
+    guard_lookahead_s: float = GUARD_LOOKAHEAD_S
 
     def __post_init__(self) -> None:
         low, high = self.launch_delay_s
         if not low <= high:
             raise ValueError(f"launch_delay_s: need min <= max, got [{low}, {high}]")
+        if not self.guard_lookahead_s >= 0:
+            raise ValueError(f"guard_lookahead_s: need >= 0 s, got {self.guard_lookahead_s}")
 
 
 @dataclass(frozen=True)

@@ -348,7 +348,8 @@ class DodgeTask:
         targets = twin.actions.hold_neutral(twin.actions.targets(action), acting)
         start = self.act if self.commanded is None else self.commanded
         targets, self.guarded = guard_targets(targets, start, self.margin,
-                                              self.previous_margin, self.dt)
+                                              self.previous_margin, self.dt,
+                                              self.config.episode.guard_lookahead_s)
         holding = ~acting
         if self.target_history.shape[1] > 1:  # the servos get the targets of delay ticks ago
             depth = self.target_history.shape[1]

@@ -11,7 +11,7 @@ from hil.backend import JointState
 from hil.policy_runner import PolicyRunner
 from sim import dodge
 from sim.balance_guard import GUARD_LOOKAHEAD_S, GUARD_MARGIN_M, guard_targets
-from sim.config import load_config
+from sim.config import EpisodeConfig, load_config
 from sim.dodge import FELL, DodgeTask
 from sim.evaluate import run_throws, summarize
 from sim.observation import OBSERVATION_NAMES
@@ -123,3 +123,28 @@ def test_the_runtime_holds_the_last_command_when_the_margin_runs_out(rig: Twin) 
     again = runner.decide(JointState(leaning, np.zeros(n), np.zeros(n, bool)), None, last,
                           np.zeros(n), DT)
     assert not again.guarded and not again.targets.any()
+
+
+def test_the_lookahead_comes_from_the_task_config(rig: Twin) -> None:
+    # The same shrinking margin, 4 cm and falling by 5 mm a tick: guarded with the
+    # config's 0.1 s of lookahead, not with none; a negative lookahead is refused by name.
+    assert load_config("rig").episode.guard_lookahead_s == GUARD_LOOKAHEAD_S
+    targets, hold = np.zeros((1, 2)), np.ones((1, 2))
+    margin, previous = np.array([0.04]), np.array([0.045])
+    assert guard_targets(targets, hold, margin, previous, DT, GUARD_LOOKAHEAD_S)[1][0]
+    assert not guard_targets(targets, hold, margin, previous, DT, 0.0)[1][0]
+    n = rig.n_joints
+    leaning = rig.actions.targets(np.array([0.5, 0.0, 0.7, 0.0, 0.0, 0.5, 0.0]))
+    guarded = []
+    for lookahead in (GUARD_LOOKAHEAD_S, 0.0):  # the runtime's, from the run's task config
+        runner = PolicyRunner(load_policy("still", rig.desc), rig, 0.05,
+                              guard_lookahead_s=lookahead)
+        runner.decide(JointState(rig.still_q, np.zeros(n), np.zeros(n, bool)), None,
+                      np.zeros(n), np.zeros(n), DT)
+        decision = runner.decide(JointState(leaning, np.zeros(n), np.zeros(n, bool)), None,
+                                 leaning, np.zeros(n), DT)
+        assert decision.obs[COM_MARGIN] > GUARD_MARGIN_M
+        guarded.append(decision.guarded)
+    assert guarded == [True, False]
+    with pytest.raises(ValueError, match="guard_lookahead_s"):
+        EpisodeConfig(guard_lookahead_s=-0.1)

@@ -31,3 +31,4 @@ episode:
   settle_s: 0.5                 # after a dodge, keep going this long with no sphere
   time_limit_s: 2.5
   pass_clearance_m: 0.4         # a receding sphere this far from every part has passed
+  guard_lookahead_s: 0.1        # the balance guard's lookahead, s (0.2 measured: sim/balance_guard.py)

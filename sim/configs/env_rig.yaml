@@ -33,3 +33,4 @@ episode:
   settle_s: 0.5                 # after a dodge, keep going this long with no sphere
   time_limit_s: 2.5
   pass_clearance_m: 0.25        # a receding sphere this far from every part has passed
+  guard_lookahead_s: 0.1        # the balance guard's lookahead, s (sim/balance_guard.py)
