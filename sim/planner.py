@@ -95,7 +95,10 @@ above the path sampling's error (about 1 cm) and the twin's servo sag."""
 KEEP_MARGIN_M = 0.015
 """A held choice is kept while it still clears the newest prediction by this (hysteresis)."""
 BALANCE_MARGIN_M = 0.01
-"""A candidate's CoM must stay this far inside the support polygon over its whole motion."""
+"""A candidate's CoM must stay this far inside the support polygon over its whole motion.
+Below the balance guard's 2 cm floor (``sim.balance_guard``), which trims the last of many
+of its motions (277 of the 600 development throws); at 2 cm it dodged 32.5% of them
+rather than 34.8%, guarded in 367."""
 PATH_SPACING_M = 0.02
 """Largest spacing of the predicted path's points (a point sits at most half a spacing from
 the path's closest approach)."""
