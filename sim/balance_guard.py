@@ -57,7 +57,7 @@ policy fell on 7 rather than 5, dodging 0.2-0.7 points fewer under most changes.
 
 def guard_targets(targets: np.ndarray, hold: np.ndarray, margin: np.ndarray,
                   previous_margin: np.ndarray, dt: float,
-                  lookahead_s: float = GUARD_LOOKAHEAD_S) -> tuple[np.ndarray, np.ndarray]:
+                  lookahead_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Return the guarded targets (..., n) rad and which rows (...,) bool were guarded.
 
     ``targets`` (..., n) rad are the joint targets of the tick; ``hold`` (..., n) rad the

@@ -22,6 +22,17 @@ from sim.twin import Twin
 
 COM_MARGIN = OBSERVATION_NAMES.index("com_margin")
 DT = 0.02
+LEANING = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0], dtype=np.float32)
+"""A full crouch with the waist and neck pitched fully forward."""
+
+
+def _throws_at_the_body(rig: Twin, n: int) -> list:
+    """Return ``n`` throws of the rig's envelope that hit the still body (seed 5)."""
+    config = load_config("rig").throws
+    still = rig.still_pose
+    sampler = ThrowSampler(dataclasses.replace(config, near_miss_fraction=0.0), rig.shapes,
+                           (still.part_centers, still.part_rotations))
+    return sampler.sample_many(np.random.default_rng(5), n)
 
 
 def test_only_a_margin_shrinking_under_the_floor_within_the_lookahead_is_held() -> None:
@@ -36,29 +47,24 @@ def test_only_a_margin_shrinking_under_the_floor_within_the_lookahead_is_held() 
         -0.01,  # outside the polygon and not moving: nothing to brake
     ])
     previous = margin + np.array([drop, drop, -drop, 0.0])
-    guarded_targets, guarded = guard_targets(targets, hold, margin, previous, DT)
+    guarded_targets, guarded = guard_targets(targets, hold, margin, previous, DT,
+                                             GUARD_LOOKAHEAD_S)
     np.testing.assert_array_equal(guarded, [True, False, False, False])
     np.testing.assert_array_equal(guarded_targets[0], [0.5, 2.0])  # a non-finite hold keeps
     np.testing.assert_array_equal(guarded_targets[1:], targets[1:])
 
 
 def _run_leaning(rig: Twin) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Ask for a full crouch with the waist and neck pitched fully forward at 16 throws at
-    the body, under twice the damping; return whether each fell, its least margin, m, and
-    its largest joint excursion, deg."""
-    action = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0])
-    config = load_config("rig")
-    still = rig.still_pose
-    sampler = ThrowSampler(dataclasses.replace(config.throws, near_miss_fraction=0.0),
-                           rig.shapes, (still.part_centers, still.part_rotations))
-    task = DodgeTask(rig, config, 16, variation=Perturbation(damping_scale=2.0))
-    obs = task.reset(np.arange(16), sampler.sample_many(np.random.default_rng(5), 16))
+    """Ask for ``LEANING`` at 16 throws at the body, under twice the damping; return
+    whether each fell, its least margin, m, and its largest joint excursion, deg."""
+    task = DodgeTask(rig, load_config("rig"), 16, variation=Perturbation(damping_scale=2.0))
+    obs = task.reset(np.arange(16), _throws_at_the_body(rig, 16))
     running = np.ones(16, dtype=bool)
     fell = np.zeros(16, dtype=bool)
     least = obs[:, COM_MARGIN].astype(float)
     moved = np.zeros(16)
     for _ in range(60):
-        result = task.step(np.repeat(action[None], 16, axis=0))
+        result = task.step(np.repeat(LEANING[None], 16, axis=0))
         least = np.where(running, np.minimum(least, result.obs[:, COM_MARGIN]), least)
         q = np.degrees(np.abs(task.qpos[:, rig.joint_qpos] - rig.still_q).max(axis=1))
         moved = np.where(running, np.maximum(moved, q), moved)
@@ -84,20 +90,14 @@ def test_a_policy_asking_for_a_motion_out_of_balance_does_not_fall(
 def test_evaluation_counts_the_throws_the_guard_held(rig: Twin) -> None:
     # The leaning policy through the evaluation: the guard holds the body in most throws
     # (one may be hit before its lean gets far), none falls, and the summary says so.
-    action = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 0.0], dtype=np.float32)
-
     class Leaning:
         name = "leaning"
 
         def __call__(self, obs: np.ndarray) -> np.ndarray:
-            return np.repeat(action[None], len(obs), axis=0)
+            return np.repeat(LEANING[None], len(obs), axis=0)
 
-    config = load_config("rig")
-    still = rig.still_pose
-    sampler = ThrowSampler(dataclasses.replace(config.throws, near_miss_fraction=0.0),
-                           rig.shapes, (still.part_centers, still.part_rotations))
-    results = run_throws(rig, config, Leaning(), sampler.sample_many(
-        np.random.default_rng(5), 8), nthread=1, perturbation=Perturbation(damping_scale=2.0))
+    results = run_throws(rig, load_config("rig"), Leaning(), _throws_at_the_body(rig, 8),
+                         nthread=1, perturbation=Perturbation(damping_scale=2.0))
     held = sum(r.guarded_s > 0 for r in results)
     summary = summarize(results, rig)
     assert held >= 6 and summary["guarded_throws"] == held
