@@ -14,6 +14,7 @@ statistics, which ``sim.export`` bakes into the ONNX file), ``checkpoints/``, ``
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import signal
@@ -428,7 +429,7 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
 
     With the planner and ``demo_rounds`` > 1, each later round lets the cloned student
     drive ``demo_throws`` new throws while the planner labels its states, and clones the
-    aggregate again (DAgger). The planner's episodes are randomised as training's are,
+    aggregate into a fresh actor (DAgger). The planner's episodes are randomised as training's are,
     the planner seeing the true sphere and the student the tracked one.
     """
     if config.demonstrations <= 0:
@@ -449,6 +450,10 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
                                        config.nthread, planner=planner,
                                        variation=config.randomization)
     rounds = [demos.throws / max(1, demos.tried)]  # who drove each round dodged this many
+    # The policy as PPO built it: each round's actor is fitted afresh to the aggregate, as
+    # DAgger does (going on from the last round's actor: 22.7% against 25.7% of the
+    # development throws, docs/training.md). The critic and log std are not cloned.
+    untrained = copy.deepcopy(model.policy.state_dict())
     loss, cloning = clone(model, demos, config.demo_epochs)
     for _ in range(1, config.demo_rounds):
         more = planner_demonstrations(twin, task_config, config.demonstrations, rng,
@@ -456,6 +461,7 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
                                       planner=planner, variation=config.randomization)
         rounds.append(more.throws / max(1, more.tried))
         demos = demos.joined(more)
+        model.policy.load_state_dict(untrained)  # in place: PPO's optimizer keeps its tensors
         loss, cloning = clone(model, demos, config.demo_epochs)
     return {"teacher": config.demo_teacher, "throws": demos.tried, "demonstrated": demos.throws,
             "pairs": len(demos.actions), "clone_mse": round(loss, 5),

@@ -5,17 +5,18 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 from hil.cli import main
 from sim.action_levels import COUNTS, LEVELS, level_values, nearest_levels
 from sim.config import ConfigError
 from sim.description import load_description
-from sim.export import parity
+from sim.export import load_run, parity
 from sim.policy import OnnxPolicy
 from sim.train import TrainConfig, train
 from sim.vec_env import DodgeVecEnv
@@ -52,29 +53,57 @@ def test_the_env_takes_level_indices() -> None:
     np.testing.assert_array_equal(a, b)
 
 
+class LevelsRun(NamedTuple):
+    """A short level run with two DAgger rounds: its folder, and each round's actor as the
+    cloning found it (parameter name -> tensor)."""
+
+    path: Path
+    actors_before_cloning: list[dict[str, Any]]
+
+
 @pytest.fixture(scope="module")
-def levels_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def levels_run(tmp_path_factory: pytest.TempPathFactory) -> LevelsRun:
+    import sim.demonstrations
+
     out = tmp_path_factory.mktemp("levels")
     config = TrainConfig.load("rig").replace(SMALL)
-    summary = train("rig", config, seed=2, out=out, command="test")
+    starts: list[dict[str, Any]] = []
+    clone = sim.demonstrations.clone
+
+    def recorded(model: Any, *args: Any) -> Any:
+        starts.append({k: v.detach().clone() for k, v in model.policy.named_parameters()})
+        return clone(model, *args)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(sim.demonstrations, "clone", recorded)
+        summary = train("rig", config, seed=2, out=out, command="test")
     assert summary["steps"] >= 6144
-    return out
+    return LevelsRun(out, starts)
 
 
-def test_dagger_rounds_aggregate_the_planners_labels(levels_run: Path) -> None:
-    demos = json.loads((levels_run / "summary.json").read_text())["demonstrations"]
+def test_dagger_rounds_aggregate_the_planners_labels(levels_run: LevelsRun) -> None:
+    demos = json.loads((levels_run.path / "summary.json").read_text())["demonstrations"]
     # two rounds of two throws: the planner drove the first, the cloned student the second
     assert demos["teacher"] == "planner" and demos["throws"] == 4
     assert len(demos["driver_dodge_rate_per_round"]) == 2
     assert demos["pairs"] >= 4 and np.isfinite(demos["clone_mse"])
 
 
-def test_a_level_policy_exports_its_most_likely_levels(levels_run: Path,
+def test_each_dagger_round_fits_a_fresh_actor(levels_run: LevelsRun) -> None:
+    first, second = levels_run.actors_before_cloning
+    actor = [k for k in first if k.startswith(("mlp_extractor.policy_net", "action_net"))]
+    assert actor and all(torch.equal(first[k], second[k]) for k in actor)
+    cloned, _ = load_run(levels_run.path / "checkpoints" / "step_0_demonstrated")
+    now = dict(cloned.policy.named_parameters())
+    assert not all(torch.equal(first[k], now[k]) for k in actor)  # and the cloning moved it
+
+
+def test_a_level_policy_exports_its_most_likely_levels(levels_run: LevelsRun,
                                                        tmp_path: Path) -> None:
     out = tmp_path / "levels.onnx"
-    assert main(["export", "--run", str(levels_run), "--out", str(out)]) == 0
+    assert main(["export", "--run", str(levels_run.path), "--out", str(out)]) == 0
     desc = load_description("rig")
-    assert parity(levels_run, out, desc, n=2000, seed=3) == 0.0
+    assert parity(levels_run.path, out, desc, n=2000, seed=3) == 0.0
     action, targets = OnnxPolicy(out, desc).run(
         np.random.default_rng(1).normal(size=(64, 31)).astype(np.float32))
     allowed = [set(values) for values in LEVELS]
@@ -128,7 +157,6 @@ def test_rounds_need_the_planner() -> None:
 
 
 def test_sharpening_keeps_the_choices_and_narrows_the_sampling() -> None:
-    import torch
     from stable_baselines3 import PPO
 
     from sim.train import make_env, sharpen
@@ -155,10 +183,6 @@ def test_sharpening_keeps_the_choices_and_narrows_the_sampling() -> None:
 
 
 def test_a_warming_critic_leaves_the_cloned_actor_as_it_was(tmp_path: Path) -> None:
-    import torch
-
-    from sim.export import load_run
-
     config = TrainConfig.load("rig").replace({**SMALL, "demo_rounds": 1,
                                               "guide_minibatches": 0,
                                               "critic_warmup_steps": 10**6})
