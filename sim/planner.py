@@ -86,9 +86,9 @@ LEVELS = (-1.0, 0.0, 1.0)
 Halves too for the waist pitch and roll (2,025 candidates rather than 729) dodged 31.7% of
 300 development throws against 31.3%: the grid's resolution is not what limits the planner."""
 CROUCH_LEVELS = (0.0, 0.5, 1.0)
-"""Crouch levels of the candidate grid. The half crouch keeps some dodges a damped servo
-cannot balance in full (``BALANCE_VARIANTS``): with it the planner dodged 33.0% of
-the development throws, without it 30.3%."""
+"""Crouch levels of the candidate grid. The half crouch kept some dodges a damped servo
+could not balance in full, when the balance was checked for one (``BALANCE_VARIANTS``):
+with it the planner dodged 33.0% of the development throws, without it 30.3%."""
 CHOOSE_MARGIN_M = 0.03
 """A candidate (the still body included) must clear the predicted path by this to be chosen:
 above the path sampling's error (about 1 cm) and the twin's servo sag."""
@@ -133,13 +133,18 @@ RELEASE_WINDOW_S = 0.15
 reach: the task lets go at its pass, which is about then."""
 AS_DESCRIBED = Perturbation()
 """The twin as its description builds it (no change)."""
-BALANCE_VARIANTS = (Perturbation(damping_scale=2.0), Perturbation(mass_scale=1.2))
-"""Changes of the twin that every balance check also holds for (each alone; the tops of
-training's randomisation). Twice the damping: a warm or low-voltage servo's back-EMF;
-under it the legs lag behind the waist, and the crouch with a full waist pitch that
-balanced in the twin fell in 26 of 64 development throws. A body 20% heavier: a rig
-heavier than its description; under it the human's planner fell in 9 of 200 development
-throws, in none with this check (42.5% dodged clean either way)."""
+BALANCE_VARIANTS = (Perturbation(mass_scale=1.2),)
+"""Changes of the twin that every balance check also holds for (each alone; the top of
+training's randomisation). A body 20% heavier: a rig heavier than its description; under
+it the human's planner fell in 9 of 200 development throws, in none with this check
+(42.5% dodged clean either way). Twice the damping (a warm servo's back-EMF, under which
+the legs lag the waist and a crouch with a full waist pitch fell in 26 of 64 development
+throws) was checked too until the balance guard (``sim.balance_guard``) stopped those
+falls: it refused that crouch and the ways back from it, and the rig's planner dodged
+34.8% of the 600 development throws clean rather than 39.2% now, 33.2% at damping x2
+rather than 36.5%, with no falls either way over the robustness matrix. The price, under
+twice the damping only: the guard holds some ways back, and 69% of those dodges are back
+at neutral within 1 s (100% with the check). The human's planner is unchanged by it."""
 TRAVEL_COST_PER_RAD = 0.001
 """Effort per radian of joint travel (breaks ties between poses of equal step price)."""
 

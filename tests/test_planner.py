@@ -109,6 +109,7 @@ def test_demo_explains_each_throw(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None:
+    from sim.perturbation import Perturbation
     from sim.planner import AS_DESCRIBED, release_margins
 
     # Full crouch, waist pitched back: let go while the crouch still goes down, the return
@@ -117,9 +118,10 @@ def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None
     [[early, late]] = release_margins(human, pose[None], np.array([0.4, 0.8]),
                                       variants=(AS_DESCRIBED,))
     assert early < 0 < late
-    # A servo twice as damped lags on the way back: the settled crouch tips over too, and
-    # the planner's check, which holds for both, refuses it either way.
-    assert (release_margins(human, pose[None], np.array([0.4, 0.8])) < 0).all()
+    # A servo twice as damped lags on the way back: the settled crouch tips over too, and a
+    # check that holds for both twins refuses it either way.
+    damped = (AS_DESCRIBED, Perturbation(damping_scale=2.0))
+    assert (release_margins(human, pose[None], np.array([0.4, 0.8]), variants=damped) < 0).all()
 
 
 def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(

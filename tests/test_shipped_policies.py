@@ -1,11 +1,12 @@
 """Closed loop whatever the flight time: lobs at the head, and a lob that clears it.
 
-The planner is the reference: it dodges a 1.2 s lob from the front and does not move for
-one that clears the head; from the sides it needs a crouch its balance check for a damped
-servo refuses. The shipped rig policy dodges a 0.8 s lob from every side and a 1.2 s one
-from the front, held until the sphere comes, but crouches under a 1.2 s one from the sides
-into its path and takes it on the pelvis (hil/policies/MODEL_CARD.md): that is marked as a
-known failure, which fails the run once it passes, so that the mark goes when it is met.
+The planner is the reference: it dodges a 1.2 s lob from every side (from the sides with a
+crouch and a full waist pitch, refused while it checked its balance for a damped servo)
+and does not move for one that clears the head. The shipped rig policy dodges a 0.8 s lob
+from every side and a 1.2 s one from the front, held until the sphere comes, but crouches
+under a 1.2 s one from the sides into its path and takes it on the pelvis
+(hil/policies/MODEL_CARD.md): that is marked as a known failure, which fails the run once
+it passes, so that the mark goes when it is met.
 """
 
 from __future__ import annotations
@@ -50,14 +51,7 @@ def test_every_lob_would_hit_the_still_head(rig: Twin) -> None:
     assert [r.outcome for r in _run(rig, "still", lobs)] == ["hit"] * 3
 
 
-_SIDE_LOB = pytest.mark.xfail(strict=True, reason=(
-    "the planner refuses a crouch with a full waist pitch, which falls when the servos are "
-    "twice as damped (sim/planner.py, BALANCE_VARIANTS); a side lob at the head "
-    "needs it"))
-
-
-@pytest.mark.parametrize("side", ["front", pytest.param("left", marks=_SIDE_LOB),
-                                  pytest.param("right", marks=_SIDE_LOB)])
+@pytest.mark.parametrize("side", list(SIDES_DEG))
 def test_the_planner_dodges_a_lob_at_the_head_and_holds_it(rig: Twin, side: str) -> None:
     (result,) = _run(rig, "planner", [_lob(rig, SIDES_DEG[side], 1.2)])
     assert result.outcome == "dodged"
