@@ -280,6 +280,12 @@ def clone(model: Any, demos: Demonstrations, epochs: int) -> tuple[float, Clonin
     stats.count = float(len(demos.observations))
     cloning = Cloning(model, demos)
     loss = float("nan")
-    for _ in range(epochs):
-        loss = cloning.epoch()
+    desc = f"cloning {len(demos.actions):,} pairs"
+    lines = ProgressLines(desc, epochs, "epoch")
+    with tqdm(total=epochs, desc=desc, unit="epoch", disable=None) as bar:
+        for k in range(epochs):
+            loss = cloning.epoch()
+            bar.set_postfix(loss=f"{loss:.4f}", refresh=False)
+            bar.update()
+            lines.update(k + 1, f"loss {loss:.4f}")
     return loss, cloning

@@ -455,7 +455,10 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
     # development throws, docs/training.md). The critic and log std are not cloned.
     untrained = copy.deepcopy(model.policy.state_dict())
     loss, cloning = clone(model, demos, config.demo_epochs)
-    for _ in range(1, config.demo_rounds):
+    for k in range(1, config.demo_rounds):
+        print(f"DAgger round {k + 1} of {config.demo_rounds}: the student cloned from "
+              f"{len(demos.actions):,} pairs drives {config.demonstrations} throws, the "
+              "planner labels them", file=sys.stderr, flush=True)
         more = planner_demonstrations(twin, task_config, config.demonstrations, rng,
                                       config.nthread, student=student_of(model),
                                       planner=planner, variation=config.randomization)
