@@ -1,8 +1,9 @@
 """The balance guard: the body stops where it is when its centre of mass heads out of the feet.
 
 The task's fall is the centre of mass leaving the support polygon (``sim.step_outcome``).
-The planner checks each pose's way there and back from the still body, for servos twice as
-damped too; a learned policy's motion is checked by nothing. A student of the planner
+The planner checks each pose's way there and back from the still body (for a heavier body
+too; for servos twice as damped no longer, since the guard: ``sim.planner``,
+``BALANCE_VARIANTS``); a learned policy's motion is checked by nothing. A student of the planner
 pitches the waist forward before it crouches, and under twice the damping its knees lag the
 crouch's other joints: the centre of mass runs forward out of the feet within the half
 second of a dodge. The human's policy falls so too, standing up from a crouch leaning back
