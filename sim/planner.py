@@ -143,8 +143,9 @@ throws) was checked too until the balance guard (``sim.balance_guard``) stopped 
 falls: it refused that crouch and the ways back from it, and the rig's planner dodged
 34.8% of the 600 development throws clean rather than 39.2% now, 33.2% at damping x2
 rather than 36.5%, with no falls either way over the robustness matrix. The price, under
-twice the damping only: the guard holds some ways back, and 69% of those dodges are back
-at neutral within 1 s (100% with the check). The human's planner is unchanged by it."""
+twice the damping only: the ways back from its deeper poses are slower and the guard
+holds some of them a while, and 69% of those dodges are back at neutral within 1 s (100%
+with the check). The human's planner is unchanged by it."""
 TRAVEL_COST_PER_RAD = 0.001
 """Effort per radian of joint travel (breaks ties between poses of equal step price)."""
 
