@@ -429,8 +429,8 @@ def _demonstrate(model: Any, env: Any, config: TrainConfig, seed: int
 
     With the planner and ``demo_rounds`` > 1, each later round lets the cloned student
     drive ``demo_throws`` new throws while the planner labels its states, and clones the
-    aggregate into a fresh actor (DAgger). The planner's episodes are randomised as training's are,
-    the planner seeing the true sphere and the student the tracked one.
+    aggregate into a fresh actor (DAgger). The planner's episodes are randomised as
+    training's are, the planner seeing the true sphere and the student the tracked one.
     """
     if config.demonstrations <= 0:
         return None, None
