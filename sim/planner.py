@@ -88,7 +88,9 @@ Halves too for the waist pitch and roll (2,025 candidates rather than 729) dodge
 CROUCH_LEVELS = (0.0, 0.5, 1.0)
 """Crouch levels of the candidate grid. The half crouch kept some dodges a damped servo
 could not balance in full, when the balance was checked for one (``BALANCE_VARIANTS``):
-with it the planner dodged 33.0% of the development throws, without it 30.3%."""
+with it the planner dodged 33.0% of the development throws, without it 30.3%. Since, it
+neither gains nor costs (39.2% of the 600 with it, 39.7% without; 8.0 against 8.2 rad of
+joint travel per throw; 0.5 points is a quarter of a standard error): kept."""
 CHOOSE_MARGIN_M = 0.03
 """A candidate (the still body included) must clear the predicted path by this to be chosen:
 above the path sampling's error (about 1 cm) and the twin's servo sag."""
