@@ -9,7 +9,8 @@ checkpoint and stops cleanly.
 
 A run directory holds ``model.zip`` (the policy), ``vecnormalize.pkl`` (the observation
 statistics, which ``sim.export`` bakes into the ONNX file), ``checkpoints/``, ``tb/``
-(TensorBoard) and ``summary.json`` (command, seed, steps, wall time, steps/s, commit).
+(TensorBoard) and ``summary.json`` (command, seed, steps, wall time, steps/s, commit; from
+the start with what is known then and ``running: true``, replaced when the run ends).
 """
 
 from __future__ import annotations
@@ -361,6 +362,14 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
     torch.set_num_threads(config.torch_threads)
     commit = source_commit()  # the code this run trains with
     out.mkdir(parents=True, exist_ok=True)
+    provenance = {"description": description, "seed": seed, "command": command,
+                  "config": dataclasses.asdict(config),
+                  "resumed_from": str(resume) if resume else None,
+                  "source_commit": commit, "machine": _machine()}
+    # Written before anything trains and replaced at the end: a run that dies (a fault, a
+    # kill) still says what it was, and its checkpoints export (sim.export.run_description).
+    (out / SUMMARY_FILE).write_text(json.dumps({**provenance, "running": True}, indent=2)
+                                    + "\n")
     env = make_env(description, config, seed)
     if resume is not None:
         env = VecNormalize.load(str(resume / NORMALIZE_FILE), env.venv)
@@ -406,16 +415,12 @@ def train(description: str, config: TrainConfig, seed: int, out: Path,
     wall = time.perf_counter() - t0
     save_run(model, out)
     summary = {
-        "description": description, "seed": seed, "command": command,
-        "config": dataclasses.asdict(config), "steps": int(model.num_timesteps),
+        **provenance, "steps": int(model.num_timesteps),
         "steps_this_run": int(model.num_timesteps - start), "wall_time_s": round(wall, 1),
         "steps_per_s": round((model.num_timesteps - start) / max(wall, 1e-9), 1),
         "dodge_rate_last_1000": round(metrics.rate("dodged"), 4),
         "fall_rate_last_1000": round(metrics.rate("fell"), 4),
-        "demonstrations": demos,
-        "interrupted": interrupted, "resumed_from": str(resume) if resume else None,
-        "source_commit": commit,
-        "machine": _machine(),
+        "demonstrations": demos, "interrupted": interrupted,
     }
     (out / SUMMARY_FILE).write_text(json.dumps(summary, indent=2) + "\n")
     return summary

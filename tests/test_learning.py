@@ -35,6 +35,7 @@ def test_training_writes_model_statistics_checkpoints_and_summary(run_dir: Path)
         "step_0_demonstrated", "step_2048", "step_4096"]
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["seed"] == 3 and summary["steps_per_s"] > 0
+    assert "running" not in summary  # the summary at the start, replaced at the end
     # demo_throws 2, but a 4,096-step run demonstrates one throw per 3,000 steps at most,
     # in each of the rig's DAgger rounds
     rounds = TrainConfig.load("rig").demo_rounds
@@ -137,6 +138,25 @@ def test_ctrl_c_saves_a_checkpoint_and_exits_cleanly(tmp_path: Path) -> None:
     assert list((out / "checkpoints").glob("step_*_interrupted/model.zip"))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["interrupted"] and 0 < summary["steps"] < 5_000_000
+
+
+def test_a_run_that_dies_still_says_what_it_was_and_its_checkpoint_exports(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from stable_baselines3 import PPO
+
+    def dies(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("the machine went away")
+
+    monkeypatch.setattr(PPO, "learn", dies)  # after the demonstrations' checkpoint
+    with pytest.raises(RuntimeError, match="went away"):
+        train("rig", TrainConfig.load("rig").replace(SMALL), seed=4, out=tmp_path / "run",
+              command="hil train --seed 4")
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["running"] and summary["description"] == "rig" and summary["seed"] == 4
+    assert summary["command"] == "hil train --seed 4" and summary["config"]["steps"] == 4096
+    checkpoint = tmp_path / "run" / "checkpoints" / "step_0_demonstrated"
+    assert main(["export", "--run", str(checkpoint), "--out", str(tmp_path / "p.onnx")]) == 0
+    assert (tmp_path / "p.onnx").exists()  # no --description: the run's summary names it
 
 
 def test_a_training_config_with_a_key_twice_or_a_bad_range_is_refused(tmp_path: Path) -> None:
