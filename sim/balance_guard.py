@@ -6,9 +6,9 @@ too; for servos twice as damped no longer, since the guard: ``sim.planner``,
 ``BALANCE_VARIANTS``); a learned policy's motion is checked by nothing. A student of the
 planner pitches the waist forward before it crouches, and under twice the damping its knees
 lag the crouch's other joints: the centre of mass runs forward out of the feet within the
-half second of a dodge. The human's policy falls so too, standing up from a crouch leaning back
-on its way to neutral. So every tick, whoever commands the body (a policy, the neutral hold,
-the way back to neutral), the guard extrapolates the margin of the centre of mass inside
+half second of a dodge. The human's policy falls so too, standing up from a crouch leaning
+back on its way to neutral. So every tick, whoever commands the body (a policy, the neutral
+hold, the way back to neutral), the guard extrapolates the margin of the centre of mass inside
 the polygon from its last two measurements, ``GUARD_LOOKAHEAD_S`` ahead; where it is
 shrinking and would be under ``GUARD_MARGIN_M`` by then, the targets become the last command
 sent, so the servos' setpoints stop where they are instead of carrying the body on. In
