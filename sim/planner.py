@@ -36,10 +36,12 @@
 
 A new choice made mid-flight (the estimate changed and the held one no longer clears, or
 the sphere is seen again after the tracker lost it while the body was away from neutral)
-assumes, pessimistically, that the body first holds its current pose (``Twin.pose`` of the
-observed joint angles) for as long as its servos would need to get back to neutral, then
-moves as the candidate does from the still pose; the held choice itself continues along
-its own recorded motion.
+assumes that the body first holds its current pose (``Twin.pose`` of the observed joint
+angles) for as long as its servos would need to bring back to neutral the joints the
+candidate moves the other way or not at all, then moves as the candidate does from the
+still pose; the held choice itself continues along its own recorded motion. While a best
+effort is held (nothing cleared), a few more candidates are measured against each new
+estimate, in turn, and the first that clears is taken.
 
 ``last_choice`` holds each simulation's latest ``Choice`` (the pose, its predicted
 clearance and effort, and why), ``decisions`` each episode's choices other than "held";
@@ -111,8 +113,13 @@ TRAJECTORY_S = 1.0
 """How long each candidate's motion from the still pose is recorded; every candidate has
 arrived and settled by then, and later path points meet its final pose."""
 REPLAN_DROP_M = 0.01
-"""A held best effort (one that clears by less than ``KEEP_MARGIN_M``) is chosen again only
-when the newest prediction puts it this much closer than when it was chosen."""
+"""A held best effort (one that clears by less than ``KEEP_MARGIN_M``) is chosen again from
+all candidates only when the newest prediction puts it this much closer than when it was
+chosen; otherwise it is kept, and ``LOOK_AGAIN`` more candidates are measured each tick."""
+LOOK_AGAIN = 64
+"""Candidates measured each tick, in turn round the grid cheapest first, while a best effort
+is held: a later, better estimate may show one that clears (a whole search takes 25-40 ms,
+more than a tick of ``hil run``)."""
 STILL_TOLERANCE_RAD = math.radians(3.0)
 """At first sight a body whose joints are all this close to neutral stands still (in its
 recorded still pose); otherwise the track was lost and found again mid-dodge."""
@@ -439,6 +446,7 @@ class _Row:
     expected_m: float = float("inf")
     moved: bool = False
     last_near: int = -1
+    looked: int = 0
     next_position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
     next_velocity: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
@@ -466,6 +474,7 @@ class PlannerPolicy:
         self.balance_margin_m = balance_margin_m
         self.balanced = self.candidates.min_com_margin > balance_margin_m
         self.balanced[0] = True  # the still body
+        self._targets = twin.actions.targets(self.candidates.actions)  # (c, n_joints) rad
         self._order = np.nonzero(self.balanced)[0][np.argsort(
             self.candidates.effort[self.balanced], kind="stable")]
         self._last_near = -1
@@ -737,7 +746,7 @@ class PlannerPolicy:
             points, steps = self.path(position, velocity, row.radius_m)
             n = len(self.candidates.actions)
             choice = self._search(points, steps, row.radius_m, tick, np.zeros(n, dtype=int),
-                                  np.full(n, self._return_steps(obs)), now)
+                                  self._catch_up_steps(obs), now)
             self._hold(row, choice)
             return choice
         radius = row.radius_m
@@ -760,10 +769,19 @@ class PlannerPolicy:
         row.last_near = tick * self.control_steps + int(steps.max())
         mine = float(self.clearances(points, steps, radius, np.array([held]),
                                      np.array([at]))[0])
-        if mine > min(self.keep_margin_m, row.expected_m - REPLAN_DROP_M):
-            # Still clears (or, for a best effort, no worse than expected): hold it.
+        if mine > self.keep_margin_m:
+            # Still clears: hold it.
             row.expected_m = mine
             return self._choice(held, mine, np.nan, 0, "held", tick, radius)
+        if mine > row.expected_m - REPLAN_DROP_M:
+            # A best effort, no worse than expected: hold it unless one of the next few
+            # candidates clears.
+            better = self._look_again(row, obs, points, steps, tick)
+            if better is None:
+                row.expected_m = mine
+                return self._choice(held, mine, np.nan, 0, "held", tick, radius)
+            self._hold(row, better)
+            return better
         # The held choice no longer clears: choose again from where the body is.
         n = len(self.candidates.actions)
         start = np.zeros(n, dtype=int)
@@ -771,7 +789,7 @@ class PlannerPolicy:
             # Still standing: every candidate starts from the still pose now.
             choice = self._search(points, steps, radius, tick, start)
         else:
-            delay = np.full(n, self._return_steps(obs))
+            delay = self._catch_up_steps(obs)
             delay[held] = 0
             start[held] = at
             choice = self._search(points, steps, radius, tick, start, delay,
@@ -781,6 +799,26 @@ class PlannerPolicy:
         else:
             row.expected_m = choice.clearance_m
         return choice
+
+    def _look_again(self, row: _Row, obs: np.ndarray, points: np.ndarray, steps: np.ndarray,
+                    tick: int) -> Choice | None:
+        """Return the cheapest of the next ``LOOK_AGAIN`` candidates (in turn round the
+        balanced ones, cheapest first; the held one left out) that clears the path
+        ``points``, ``steps`` by ``choose_margin_m`` from where the body is in ``obs`` and
+        comes back in balance, or None."""
+        order = self._order[self._order != row.candidate]
+        chunk = np.roll(order, -(row.looked % len(order)))[:LOOK_AGAIN]
+        row.looked += len(chunk)
+        delay, hold = ((self._catch_up_steps(obs)[chunk], self.twin.pose(self._joint_q(obs)))
+                       if row.moved else (None, None))
+        clearance = self.clearances(points, steps, row.radius_m, chunk,
+                                    np.zeros(len(chunk), dtype=int), delay, hold)
+        for j in np.nonzero(clearance > self.choose_margin_m)[0]:
+            if self._safe_return(int(chunk[j]), steps):
+                self._last_near = tick * self.control_steps + int(steps.max())
+                return self._choice(int(chunk[j]), float(clearance[j]), np.nan, 1, "dodge",
+                                    tick, row.radius_m, len(chunk))
+        return None
 
     def _expect(self, row: _Row, position: np.ndarray, velocity: np.ndarray) -> None:
         """Store where the sphere will be at the next tick if it flies freely."""
@@ -794,15 +832,27 @@ class PlannerPolicy:
         row.moved |= choice.candidate != 0
         row.last_near = self._last_near
 
-    def _return_steps(self, obs: np.ndarray) -> int:
-        """Return the physics steps the servos need to bring the body back to neutral from
-        its pose in ``obs`` (from rest, at their profile speed and acceleration limit: the
-        planner still acts, so not at the slower ``ActionMap.return_speed`` of the hold)."""
-        d = np.abs(self._joint_q(obs))
+    def _catch_up_steps(self, obs: np.ndarray) -> np.ndarray:
+        """Return (c,) the physics steps each candidate's recorded motion from the still pose
+        waits, the body holding its pose in ``obs``, before it stands for the body's motion.
+
+        A joint the candidate moves the other way, or holds at neutral, must first come back
+        to neutral: the time its servo needs for that from rest, at its profile speed and
+        acceleration limit (the planner still acts, so not at the slower
+        ``ActionMap.return_speed`` of the hold). A joint already on its way to the
+        candidate's target is taken to be on the recorded motion, where it is, if anything,
+        ahead. Waiting for the slowest joint for every candidate alike, a replan after a
+        first, noisy choice found nothing that cleared and held a best effort to the pass
+        (``hil/policies/MODEL_CARD.md``, "The planner under a noisy tracker").
+        """
+        q = self._joint_q(obs)
+        d = np.abs(q)
         v, a = self.twin.actions.profile_speed, self.twin.actions.max_acceleration
         with np.errstate(divide="ignore", invalid="ignore"):
-            t = np.where(d < v * v / a, 2 * np.sqrt(d / a), d / v + v / a)
-        return math.ceil(float(np.nanmax(t, initial=0.0)) / self.candidates.step_s)
+            t = np.nan_to_num(np.where(d < v * v / a, 2 * np.sqrt(d / a), d / v + v / a))
+        on_its_way = (np.sign(self._targets) == np.sign(q)) & (self._targets != 0)
+        back = np.where(on_its_way, 0.0, t).max(axis=1)
+        return np.ceil(back / self.candidates.step_s).astype(int)
 
 
 def main(argv: list[str] | None = None) -> None:

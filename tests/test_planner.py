@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import pytest
 from sim.config import DodgeConfig
 from sim.evaluate import run_throws
 from sim.geometry import GRAVITY
+from sim.observation import N_OBS
 from sim.planner import PlannerPolicy, candidate_grid
 from sim.policy import BASELINES, StillPolicy, load_policy
 from sim.throws import Throw, ThrowSampler
@@ -124,20 +126,27 @@ def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None
     assert (release_margins(human, pose[None], np.array([0.4, 0.8]), variants=damped) < 0).all()
 
 
-def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
-        rig: Twin, planner: PlannerPolicy) -> None:
+def _observed(rig: Twin, q: np.ndarray, position: np.ndarray, velocity: np.ndarray,
+              radius: float) -> np.ndarray:
+    """Return the observation (N_OBS,) of the body at rest at joint angles ``q`` (n,) rad
+    and a sphere at ``position`` (3,) m flying at ``velocity`` (3,) m/s."""
     from sim.observation import SphereState, observe, sphere_clearance
 
-    q = np.zeros(rig.n_joints)
-    q[rig.desc.joint_names.index("waist_roll")] = 0.5  # leaning right, on its way back
     pose = rig.pose(q)
-    head = pose.part_centers[rig.part_index("head")]
-    position, velocity, radius = head + [0.0, 1.5, 0.0], np.array([0.0, -5.0, 1.0]), 0.05
     sphere = SphereState(position, velocity, np.asarray(radius), np.asarray(True))
     gaps = sphere_clearance(pose, position, sphere.radius, rig.shapes)
     neutral_z = float(rig.pose(np.zeros(rig.n_joints)).com[2])
-    obs = observe(q, np.zeros(rig.n_joints), pose, sphere, gaps, rig.actions, rig.polygon,
-                  neutral_z)
+    return observe(q, np.zeros(rig.n_joints), pose, sphere, gaps, rig.actions, rig.polygon,
+                   neutral_z)
+
+
+def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
+        rig: Twin, planner: PlannerPolicy) -> None:
+    q = np.zeros(rig.n_joints)
+    q[rig.desc.joint_names.index("waist_roll")] = 0.5  # leaning right, on its way back
+    head = rig.pose(q).part_centers[rig.part_index("head")]
+    radius = 0.05
+    obs = _observed(rig, q, head + [0.0, 1.5, 0.0], np.array([0.0, -5.0, 1.0]), radius)
     planner(np.zeros((2, obs.shape[0]), dtype=np.float32))  # a fresh batch of two
     planner(np.stack([obs, obs]))
     first = planner.decisions[0][0]
@@ -158,6 +167,60 @@ def test_a_held_best_effort_is_kept_until_some_candidate_clears(planner: Planner
     allowed[3], clearance[9] = True, planner.choose_margin_m + 0.01  # one clears: take it
     dodge = planner._choose(clearance, allowed, 0.05, 5, 3, steps)
     assert (dodge.candidate, dodge.reason) == (9, "dodge")
+
+
+def test_a_joint_already_on_its_way_to_a_pose_costs_that_pose_no_wait(
+        rig: Twin, planner: PlannerPolicy) -> None:
+    roll = rig.desc.joint_names.index("waist_roll")
+    toward = planner._targets[:, roll] > 0
+    waits = []
+    for lean in (0.25, 0.5):
+        q = np.zeros(rig.n_joints)
+        q[roll] = lean  # leaning right, the other joints at neutral
+        head = rig.pose(q).part_centers[rig.part_index("head")]
+        obs = _observed(rig, q, head + [0.0, 1.5, 0.0], np.array([0.0, -5.0, 1.0]), 0.05)
+        wait = planner._catch_up_steps(obs)
+        # A pose that leans right too starts on its recorded motion at once; one that
+        # leans left or stands upright waits for the roll to come back to neutral.
+        assert (wait[toward] == 0).all()
+        assert (wait[~toward] == wait[0]).all() and wait[0] > 0
+        waits.append(wait[0])
+    assert waits[0] < waits[1]
+
+
+def test_a_held_best_effort_measures_the_grid_again_in_turn_against_each_new_estimate(
+        rig: Twin, planner: PlannerPolicy, monkeypatch: pytest.MonkeyPatch) -> None:
+    from sim.planner import LOOK_AGAIN
+
+    chest = rig.still_pose.part_centers[rig.part_index("chest")]
+    still, dt = np.zeros(rig.n_joints), rig.desc.control_period
+    position, velocity = chest + [0.0, 2.4, 0.0], np.array([0.0, -12.0, 0.6])  # 0.2 s away
+    planner(np.zeros((1, N_OBS), dtype=np.float32))  # a fresh batch of one
+    planner(_observed(rig, still, position, velocity, 0.05)[None])
+    first = planner.last_choice[0]
+    assert first is not None and first.reason == "best effort", planner.explain()
+    measured: list[np.ndarray] = []
+    clearances = planner.clearances
+
+    def recorded(points: np.ndarray, steps: np.ndarray, radius: float,
+                 candidates: np.ndarray, *args: Any) -> np.ndarray:
+        measured.append(candidates)
+        return clearances(points, steps, radius, candidates, *args)
+
+    monkeypatch.setattr(planner, "clearances", recorded)
+    looks = -(-int(planner.balanced.sum()) // LOOK_AGAIN)
+    for k in range(1, looks + 1):
+        # Each tick the noisy estimate has moved by 3 mm: the held pose clears no better.
+        seen = position + velocity * k * dt + 0.5 * GRAVITY * (k * dt) ** 2
+        planner(_observed(rig, still, seen + [0.003 * (-1) ** k, 0.0, 0.0],
+                          velocity + GRAVITY * k * dt, 0.05)[None])
+        assert planner.last_choice[0] is not None
+        assert planner.last_choice[0].candidate == first.candidate
+    # (The held pose's own clearance is measured every tick too.)
+    looked = np.concatenate([np.zeros(0, dtype=int), *(
+        m for m in measured if not np.array_equal(m, [first.candidate]))])
+    others = np.nonzero(planner.balanced)[0]
+    assert set(looked) == set(others[others != first.candidate])
 
 
 def test_way_back_is_recorded_once_and_then_read_from_the_cache(
