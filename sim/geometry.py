@@ -108,7 +108,7 @@ def rows(array: np.ndarray, lead: tuple[int, ...], trailing: int,
 
 
 @numba.njit(cache=True, nogil=True)
-def _part_distance(kind: int, size: np.ndarray, x: float, y: float, z: float) -> float:
+def part_distance(kind: int, size: np.ndarray, x: float, y: float, z: float) -> float:
     """Return the signed distance m from a point (x, y, z) in a part's frame to its surface
     (``kind`` BOX, SPHERE or CAPSULE; ``size`` (3,) m as in ``PartShapes.sizes``)."""
     if kind == BOX:
@@ -130,7 +130,7 @@ def point_distances(x: float, y: float, z: float, centers: np.ndarray, rotations
     for n in range(out.shape[0]):
         r, c = rotations[n], centers[n]
         dx, dy, dz = x - c[0], y - c[1], z - c[2]
-        out[n] = _part_distance(types[n], sizes[n],
+        out[n] = part_distance(types[n], sizes[n],
                                 dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0],
                                 dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1],
                                 dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])

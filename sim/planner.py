@@ -65,6 +65,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
+import numba
 import numpy as np
 from mujoco import batch as mjbatch
 
@@ -74,7 +75,7 @@ from sim import cache
 from sim.actions import ACTION_NAMES
 from sim.config import load_config
 from sim.description import Description
-from sim.geometry import BOX, CAPSULE, GRAVITY, PartShapes, part_distances
+from sim.geometry import BOX, CAPSULE, GRAVITY, part_distance, part_distances
 from sim.observation import OBSERVATION_NAMES, PASS_HORIZON_S
 from sim.perturbation import Perturbation, TwinChanges
 from sim.rewards import RewardBodies, equation1, step_alphas
@@ -485,7 +486,6 @@ class PlannerPolicy:
         self.decisions: list[list[Choice]] = []
         """Per simulation, this episode's choices other than ``held`` (first sight, new
         choices, the pass)."""
-        self._part_shapes: dict[tuple[int, ...], PartShapes] = {}
         self.last_choice: list[Choice | None] = []
 
     # -- the policy ---------------------------------------------------------------------
@@ -608,28 +608,17 @@ class PlannerPolicy:
         parts = np.nonzero((self._reach_gap(points) < radius + NEAR_M).any(axis=(0, 1)))[0]
         if not len(parts):
             return np.full(len(candidates), np.inf)
-        index = start[:, None] + steps[None, :]
-        if delay is not None:
-            index = np.maximum(index - delay[:, None], 0)
-        index = np.minimum(index, c.n_steps - 1)[..., None]
-        cand = candidates[:, None, None]
-        centers, rotations = c.centers[cand, index, parts], c.rotations[cand, index, parts]
-        if delay is not None and hold is not None:
-            waiting = (steps[None, :] < delay[:, None])[..., None, None]
-            centers = np.where(waiting, hold.part_centers[parts], centers)
-            rotations = np.where(waiting[..., None], hold.part_rotations[parts], rotations)
-        d = part_distances(np.broadcast_to(points, (*index.shape[:2], *points.shape[1:])),
-                           centers, rotations, self._shapes(tuple(parts)))
-        return np.asarray(d.min(axis=(1, 2, 3)) - radius)
-
-    def _shapes(self, parts: tuple[int, ...]) -> PartShapes:
-        """Return the shapes of ``parts`` alone (cached)."""
-        if parts not in self._part_shapes:
-            s, k = self.twin.shapes, list(parts)
-            self._part_shapes[parts] = PartShapes(
-                tuple(s.names[i] for i in k), s.types[k], s.sizes[k], s.neutral_centers[k],
-                s.vulnerability[k])
-        return self._part_shapes[parts]
+        n = len(candidates)
+        out = np.empty(n)
+        # The held pose in the recorded poses' precision (the kernel takes either in turn).
+        held_centers, held_rotations = (c.centers[0, 0], c.rotations[0, 0]) if hold is None \
+            else (hold.part_centers.astype(np.float32), hold.part_rotations.astype(np.float32))
+        _path_clearances(
+            np.ascontiguousarray(points), steps, candidates, start,
+            np.zeros(n, dtype=np.int64) if delay is None else delay,
+            delay is not None and hold is not None, held_centers, held_rotations, c.centers,
+            c.rotations, parts, self.twin.shapes.types, self.twin.shapes.sizes, out)
+        return out - radius
 
     def plan(self, position: np.ndarray, velocity: np.ndarray, radius: float,
              tick: int = 0) -> Choice:
@@ -853,6 +842,41 @@ class PlannerPolicy:
         on_its_way = (np.sign(self._targets) == np.sign(q)) & (self._targets != 0)
         back = np.where(on_its_way, 0.0, t).max(axis=1)
         return np.ceil(back / self.candidates.step_s).astype(int)
+
+
+@numba.njit(cache=True, nogil=True)
+def _path_clearances(points: np.ndarray, steps: np.ndarray, candidates: np.ndarray,
+                     start: np.ndarray, delay: np.ndarray, waiting: bool,
+                     hold_centers: np.ndarray, hold_rotations: np.ndarray,
+                     centers: np.ndarray, rotations: np.ndarray, parts: np.ndarray,
+                     types: np.ndarray, sizes: np.ndarray, out: np.ndarray) -> None:
+    """Fill ``out`` (k,) with the least distance m of the path ``points`` (u, m, 3) to the
+    ``parts`` of each of ``candidates`` (k,) (``PlannerPolicy.clearances``, before the
+    radius): path group g meets candidate j's recorded pose ``centers``, ``rotations``
+    (c, s, n, 3[, 3]) at step ``start[j] + steps[g] - delay[j]`` (at least 0, at most the
+    last), or, ``waiting`` and ``steps[g] < delay[j]``, the held pose ``hold_centers``,
+    ``hold_rotations`` (n, 3[, 3]). Compiled: one pass, no gathered copies of the poses."""
+    last = centers.shape[1] - 1
+    for j in range(candidates.shape[0]):
+        best = np.inf
+        for g in range(steps.shape[0]):
+            held = waiting and steps[g] < delay[j]
+            s = min(max(start[j] + steps[g] - delay[j], 0), last)
+            for p in parts:
+                if held:
+                    cen, rot = hold_centers[p], hold_rotations[p]
+                else:
+                    cen, rot = centers[candidates[j], s, p], rotations[candidates[j], s, p]
+                for m in range(points.shape[1]):
+                    dx = points[g, m, 0] - cen[0]
+                    dy = points[g, m, 1] - cen[1]
+                    dz = points[g, m, 2] - cen[2]
+                    d = part_distance(types[p], sizes[p],
+                                      dx * rot[0, 0] + dy * rot[1, 0] + dz * rot[2, 0],
+                                      dx * rot[0, 1] + dy * rot[1, 1] + dz * rot[2, 1],
+                                      dx * rot[0, 2] + dy * rot[1, 2] + dz * rot[2, 2])
+                    best = min(best, d)
+        out[j] = best
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -223,6 +223,34 @@ def test_a_held_best_effort_measures_the_grid_again_in_turn_against_each_new_est
     assert set(looked) == set(others[others != first.candidate])
 
 
+def test_clearance_is_the_path_s_distance_to_each_pose_when_it_gets_there(
+        rig: Twin, planner: PlannerPolicy) -> None:
+    from sim.geometry import part_distances
+
+    c = planner.candidates
+    head = _head(rig)
+    points, steps = planner.path(head + [0.1, 2.0, -0.2], np.array([0.0, -5.0, 1.5]), 0.05)
+    assert len(steps) > 3
+    rng = np.random.default_rng(3)
+    candidates = rng.choice(len(c.actions), 12, replace=False)
+    start, delay = rng.integers(0, 20, 12), rng.integers(0, 30, 12)
+    q = np.zeros(rig.n_joints)
+    q[rig.desc.joint_names.index("waist_pitch")] = 0.3
+    hold = rig.pose(q)
+    for held in (None, hold):
+        got = planner.clearances(points, steps, 0.05, candidates, start, delay, held)
+        for j, k in enumerate(candidates):
+            least = np.inf
+            for g, step in enumerate(steps):
+                if held is not None and step < delay[j]:
+                    pose = (held.part_centers, held.part_rotations)
+                else:
+                    s = min(max(start[j] + step - delay[j], 0), c.n_steps - 1)
+                    pose = (c.centers[k, s], c.rotations[k, s])
+                least = min(least, float(part_distances(points[g], *pose, rig.shapes).min()))
+            assert got[j] == pytest.approx(least - 0.05, abs=1e-5)
+
+
 def test_way_back_is_recorded_once_and_then_read_from_the_cache(
         rig: Twin, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import sim.planner
