@@ -119,8 +119,10 @@ all candidates only when the newest prediction puts it this much closer than whe
 chosen; otherwise it is kept, and ``LOOK_AGAIN`` more candidates are measured each tick."""
 LOOK_AGAIN = 64
 """Candidates measured each tick, in turn round the grid cheapest first, while a best effort
-is held: a later, better estimate may show one that clears (a whole search takes 25-40 ms,
-more than a tick of ``hil run``)."""
+is held: a later, better estimate may show one that clears. The whole grid each tick would
+dodge a little more under a noisy tracker (27.3% rather than 27.0% of the development
+throws at 30 Hz with 20 mm) but a whole search takes 7-8 ms of ``hil run``'s 20 ms tick
+(25-40 ms at load 2 before the clearances were compiled)."""
 STILL_TOLERANCE_RAD = math.radians(3.0)
 """At first sight a body whose joints are all this close to neutral stands still (in its
 recorded still pose); otherwise the track was lost and found again mid-dodge."""
