@@ -108,7 +108,7 @@ def rows(array: np.ndarray, lead: tuple[int, ...], trailing: int,
 
 
 @numba.njit(cache=True, nogil=True)
-def part_distance(kind: int, size: np.ndarray, x: float, y: float, z: float) -> float:
+def _part_distance(kind: int, size: np.ndarray, x: float, y: float, z: float) -> float:
     """Return the signed distance m from a point (x, y, z) in a part's frame to its surface
     (``kind`` BOX, SPHERE or CAPSULE; ``size`` (3,) m as in ``PartShapes.sizes``)."""
     if kind == BOX:
@@ -125,15 +125,23 @@ def part_distance(kind: int, size: np.ndarray, x: float, y: float, z: float) -> 
 def point_distances(x: float, y: float, z: float, centers: np.ndarray, rotations: np.ndarray,
                      types: np.ndarray, sizes: np.ndarray, out: np.ndarray) -> None:
     """Fill ``out`` (n,) with the distances m of the point (x, y, z) to parts posed at
-    ``centers`` (n, 3), ``rotations`` (n, 3, 3); the point goes into each part's frame as
-    local = R^T (p - c)."""
+    ``centers`` (n, 3), ``rotations`` (n, 3, 3) (``posed_part_distance`` each)."""
     for n in range(out.shape[0]):
-        r, c = rotations[n], centers[n]
-        dx, dy, dz = x - c[0], y - c[1], z - c[2]
-        out[n] = part_distance(types[n], sizes[n],
-                                dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0],
-                                dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1],
-                                dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])
+        out[n] = posed_part_distance(x, y, z, centers[n], rotations[n], types[n], sizes[n])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")  # in the planner's loop: a call costs 2x
+def posed_part_distance(x: float, y: float, z: float, center: np.ndarray, rotation: np.ndarray,
+                        kind: int, size: np.ndarray) -> float:
+    """Return the signed distance m of the point (x, y, z) to one part posed at ``center``
+    (3,), ``rotation`` (3, 3) (``kind`` and ``size`` as in ``PartShapes``); the point goes
+    into the part's frame as local = R^T (p - c)."""
+    r, c = rotation, center
+    dx, dy, dz = x - c[0], y - c[1], z - c[2]
+    return _part_distance(kind, size,
+                          dx * r[0, 0] + dy * r[1, 0] + dz * r[2, 0],
+                          dx * r[0, 1] + dy * r[1, 1] + dz * r[2, 1],
+                          dx * r[0, 2] + dy * r[1, 2] + dz * r[2, 2])
 
 
 @numba.njit(cache=True, nogil=True)

@@ -75,7 +75,7 @@ from sim import cache
 from sim.actions import ACTION_NAMES
 from sim.config import load_config
 from sim.description import Description
-from sim.geometry import BOX, CAPSULE, GRAVITY, part_distance, part_distances
+from sim.geometry import BOX, CAPSULE, GRAVITY, part_distances, posed_part_distance
 from sim.observation import OBSERVATION_NAMES, PASS_HORIZON_S
 from sim.perturbation import Perturbation, TwinChanges
 from sim.rewards import RewardBodies, equation1, step_alphas
@@ -870,14 +870,9 @@ def _path_clearances(points: np.ndarray, steps: np.ndarray, candidates: np.ndarr
                 else:
                     cen, rot = centers[candidates[j], s, p], rotations[candidates[j], s, p]
                 for m in range(points.shape[1]):
-                    dx = points[g, m, 0] - cen[0]
-                    dy = points[g, m, 1] - cen[1]
-                    dz = points[g, m, 2] - cen[2]
-                    d = part_distance(types[p], sizes[p],
-                                      dx * rot[0, 0] + dy * rot[1, 0] + dz * rot[2, 0],
-                                      dx * rot[0, 1] + dy * rot[1, 1] + dz * rot[2, 1],
-                                      dx * rot[0, 2] + dy * rot[1, 2] + dz * rot[2, 2])
-                    best = min(best, d)
+                    best = min(best, posed_part_distance(
+                        points[g, m, 0], points[g, m, 1], points[g, m, 2], cen, rot,
+                        types[p], sizes[p]))
         out[j] = best
 
 
