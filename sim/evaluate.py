@@ -252,9 +252,7 @@ def summarize(results: list[ThrowResult], twin: Twin) -> dict[str, Any]:
     threats, near = _split_near_misses(results)
     dodged = sum(r.outcome == OUTCOMES[DODGED] for r in threats)
     hits = [r for r in results if r.outcome == OUTCOMES[HIT]]
-    max_rank = int(twin.shapes.vulnerability.max())
-    weight = {name: (max_rank + 1 - int(rank)) / max_rank
-              for name, rank in zip(twin.shapes.names, twin.shapes.vulnerability, strict=True)}
+    weight = dict(zip(twin.shapes.names, twin.shapes.hit_weights.tolist(), strict=True))
     returns = [r.return_time_s for r in results if r.return_time_s is not None]
     dodges = [r for r in results if r.outcome == OUTCOMES[DODGED]]
     lo, hi = wilson_interval(dodged, len(threats))

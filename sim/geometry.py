@@ -60,6 +60,13 @@ class PartShapes:
             vulnerability=np.array([b.vulnerability for b in desc.bodies]),
         )
 
+    @property
+    def hit_weights(self) -> np.ndarray:
+        """Return (n,) each part's weight in the hit score: 1 for rank 1 (the most
+        vulnerable), falling by one part in the highest rank per rank (``sim.evaluate``)."""
+        top = int(self.vulnerability.max())
+        return (top + 1 - self.vulnerability) / top
+
     def reach_from(self, points: np.ndarray) -> np.ndarray:
         """Return (...,) m: an upper bound of the distance from points (..., 3) to any part.
 

@@ -19,16 +19,18 @@
    candidate will have reached at the time the sphere gets there.
 4. It chooses: the still body (no motion) when the path clears it by ``choose_margin_m``;
    otherwise the cheapest candidate that clears by that much and keeps the CoM
-   ``balance_margin_m`` inside the polygon; if none does, the one that clears most, or
-   mid-flight the one held so far (swapping one that does not clear for another sends the
-   body back and forth as a noisy estimate flips, and a body sent so can fall). The
-   candidates are measured cheapest first, a chunk at a time, and the search stops at the
-   first chunk with one that clears. Balance counts the way back too: the task returns the
-   body to neutral once the sphere has passed, and a return begun while a deep crouch
-   still goes down can tip the human over, so every candidate is also let go in the twin
-   at 0.1-0.9 s in 0.1 s steps when the candidates are recorded (``release_margins``),
-   and a choice whose release near the time the sphere will leave the body falls is
-   struck off for the throw.
+   ``balance_margin_m`` inside the polygon; if none does, the one that clears most, or,
+   where every one would be hit, the one closest to clearing of those the sphere would
+   first touch on the least vulnerable part (the hit score's weights: a forearm rather
+   than the chest); mid-flight the one held so far (swapping one that does not clear for
+   another sends the body back and forth as a noisy estimate flips, and a body sent so can
+   fall). The candidates are measured cheapest first, a chunk at a time, and the search
+   stops at the first chunk with one that clears. Balance counts the way back too: the
+   task returns the body to neutral once the sphere has passed, and a return begun while
+   a deep crouch still goes down can tip the human over, so every candidate is also let
+   go in the twin at 0.1-0.9 s in 0.1 s steps when the candidates are recorded
+   (``release_margins``), and a choice whose release near the time the sphere will leave
+   the body falls is struck off for the throw.
 5. It holds the choice while the sphere flies (checked again every tick with the new
    estimate; a choice that still clears by ``keep_margin_m`` is kept: hysteresis), and
    lets go once the sphere's remaining path no longer comes near the body; with no sphere
@@ -401,9 +403,10 @@ class Choice:
     still body's; ``effort`` its price; ``feasible`` how many candidates cleared the choice
     margin among the ``measured`` cheapest (the search stops at the first chunk of
     candidates with one that clears); ``reason`` one of ``clear`` (no motion needed),
-    ``dodge``, ``best effort`` (none clears; the one that comes closest to clearing),
+    ``dodge``, ``best effort`` (none clears; the one that comes closest to clearing, or
+    takes the hit on the least vulnerable part),
     ``held`` (kept from a tick before), ``passed`` (the sphere's path no longer comes near
-    the body).
+    the body); ``hit_part`` the part a best effort expects the sphere on ("" for none).
     """
 
     candidate: int
@@ -416,6 +419,7 @@ class Choice:
     tick: int
     radius_m: float
     measured: int = 1
+    hit_part: str = ""
 
     def describe_pose(self) -> str:
         """Return the pose in words: the joints it moves and to which level."""
@@ -434,6 +438,8 @@ class Choice:
         if self.reason == "dodge":
             head += (f"; the cheapest pose that clears: {self.feasible} of the "
                      f"{self.measured} cheapest do")
+        if self.hit_part:
+            head += f"; taken on the {self.hit_part.replace('_', ' ')}"
         return head + ")"
 
 
@@ -478,6 +484,7 @@ class PlannerPolicy:
         self.balanced = self.candidates.min_com_margin > balance_margin_m
         self.balanced[0] = True  # the still body
         self._targets = twin.actions.targets(self.candidates.actions)  # (c, n_joints) rad
+        self._hit_weight = twin.shapes.hit_weights
         self._order = np.nonzero(self.balanced)[0][np.argsort(
             self.candidates.effort[self.balanced], kind="stable")]
         self._last_near = -1
@@ -598,20 +605,29 @@ class PlannerPolicy:
     def clearances(self, points: np.ndarray, steps: np.ndarray, radius: float,
                    candidates: np.ndarray, start: np.ndarray, delay: np.ndarray | None = None,
                    hold: BodyPose | None = None) -> np.ndarray:
-        """Return (k,) m: each candidate's clearance of the path ``points`` (u, m, 3) m.
+        """Return (k,) m: each candidate's clearance of the path ``points`` (u, m, 3) m
+        (``contacts``' first half)."""
+        return self.contacts(points, steps, radius, candidates, start, delay, hold)[0]
+
+    def contacts(self, points: np.ndarray, steps: np.ndarray, radius: float,
+                 candidates: np.ndarray, start: np.ndarray, delay: np.ndarray | None = None,
+                 hold: BodyPose | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Return each candidate's clearance (k,) m of the path ``points`` (u, m, 3) m and
+        the part (k,) the sphere of ``radius`` m would touch first (-1: none).
 
         A path group at physics step ``steps`` (u,) from now meets candidate
         ``candidates[j]`` at its recorded step ``start[j] + steps`` (its last beyond the
         record), or, for the first ``delay[j]`` steps, the pose ``hold`` the body is in now.
         """
         c = self.candidates
+        n = len(candidates)
+        untouched = (np.full(n, np.inf), np.full(n, -1))
         if not len(steps):
-            return np.full(len(candidates), np.inf)
+            return untouched
         parts = np.nonzero((self._reach_gap(points) < radius + NEAR_M).any(axis=(0, 1)))[0]
         if not len(parts):
-            return np.full(len(candidates), np.inf)
-        n = len(candidates)
-        out = np.empty(n)
+            return untouched
+        out, first = np.empty(n), np.empty(n, dtype=np.int64)
         # The held pose in the recorded poses' precision (the kernel takes either in turn).
         held_centers, held_rotations = (c.centers[0, 0], c.rotations[0, 0]) if hold is None \
             else (hold.part_centers.astype(np.float32), hold.part_rotations.astype(np.float32))
@@ -619,8 +635,9 @@ class PlannerPolicy:
             np.ascontiguousarray(points), steps, candidates, start,
             np.zeros(n, dtype=np.int64) if delay is None else delay,
             delay is not None and hold is not None, held_centers, held_rotations, c.centers,
-            c.rotations, parts, self.twin.shapes.types, self.twin.shapes.sizes, out)
-        return out - radius
+            c.rotations, parts, self.twin.shapes.types, self.twin.shapes.sizes, radius, out,
+            first)
+        return out - radius, first
 
     def plan(self, position: np.ndarray, velocity: np.ndarray, radius: float,
              tick: int = 0) -> Choice:
@@ -638,9 +655,11 @@ class PlannerPolicy:
         the search goes on."""
         allowed = self.balanced.copy()
         clearance = np.full(len(self.candidates.actions), np.nan)
+        first = np.full(len(self.candidates.actions), -1)
         while True:
-            self._evaluate(clearance, allowed, points, steps, radius, start, delay, hold, held)
-            choice = self._choose(clearance, allowed, radius, tick, held, steps)
+            self._evaluate(clearance, first, allowed, points, steps, radius, start, delay,
+                           hold, held)
+            choice = self._choose(clearance, first, allowed, radius, tick, held, steps)
             if self._safe_return(choice.candidate, steps):
                 return choice
             allowed[choice.candidate] = False
@@ -657,14 +676,15 @@ class PlannerPolicy:
         return bool(self.candidates.return_margins[candidate, window].min()
                     > self.balance_margin_m)
 
-    def _evaluate(self, clearance: np.ndarray, allowed: np.ndarray, points: np.ndarray,
-                  steps: np.ndarray, radius: float, start: np.ndarray,
+    def _evaluate(self, clearance: np.ndarray, first: np.ndarray, allowed: np.ndarray,
+                  points: np.ndarray, steps: np.ndarray, radius: float, start: np.ndarray,
                   delay: np.ndarray | None = None, hold: BodyPose | None = None,
                   held: int | None = None) -> None:
-        """Fill ``clearance`` (c,) m for the ``allowed`` (c,) candidates not yet measured
-        (NaN), cheapest first, in chunks until one clears by ``choose_margin_m``; those
-        left unmeasured cost more than one that clears. ``start``, ``delay``, ``hold`` as in
-        ``clearances``, per candidate; ``held`` is measured first."""
+        """Fill ``clearance`` (c,) m and ``first`` (c,) (the part first touched, -1: none)
+        for the ``allowed`` (c,) candidates not yet measured (NaN), cheapest first, in chunks
+        until one clears by ``choose_margin_m``; those left unmeasured cost more than one that
+        clears. ``start``, ``delay``, ``hold`` as in ``contacts``, per candidate; ``held`` is
+        measured first."""
         order = self._order
         if held is not None:
             order = np.r_[held, order[order != held]]
@@ -674,17 +694,18 @@ class PlannerPolicy:
         order = order[np.isnan(clearance[order])]
         for lo in range(0, len(order), EVALUATE_CHUNK):
             chunk = order[lo:lo + EVALUATE_CHUNK]
-            clearance[chunk] = self.clearances(
+            clearance[chunk], first[chunk] = self.contacts(
                 points, steps, radius, chunk, start[chunk],
                 None if delay is None else delay[chunk], hold)
             if (clearance[chunk] > self.choose_margin_m).any():
                 break
 
-    def _choose(self, clearance: np.ndarray, allowed: np.ndarray, radius: float, tick: int,
-                held: int | None, steps: np.ndarray) -> Choice:
+    def _choose(self, clearance: np.ndarray, first: np.ndarray, allowed: np.ndarray,
+                radius: float, tick: int, held: int | None, steps: np.ndarray) -> Choice:
         """Return the cheapest ``allowed`` candidate that clears, else the ``held`` one (the
         candidate held so far, None at first sight) if allowed, else the one closest to
-        clearing (NaN ``clearance``: not measured)."""
+        clearing of those the sphere would first touch on the least vulnerable part
+        (``first``, -1 for one it would miss; NaN ``clearance``: not measured)."""
         c = self.candidates
         still = float(clearance[0])
         measured = int((~np.isnan(clearance)).sum())
@@ -701,18 +722,24 @@ class PlannerPolicy:
             # at 60 Hz with 10 mm of noise, 11 at 30 Hz with 20 mm; without it 7 and 6.
             best, reason = held, "best effort"
         else:
-            score = np.where(allowed & ~np.isnan(clearance), clearance, -np.inf)
-            best, reason = int(np.argmax(score)), "best effort"
+            # A miss weighs nothing, so one that clears by less than the margin still wins.
+            measured_allowed = allowed & ~np.isnan(clearance)
+            weight = np.where(first >= 0, self._hit_weight[first], 0.0)
+            score = np.where(measured_allowed, clearance, -np.inf)
+            best = int(np.lexsort((-score, np.where(measured_allowed, weight, np.inf)))[0])
+            reason = "best effort"
         choice = self._choice(best, float(clearance[best]), still, int(ok.sum()), reason, tick,
-                              radius, measured)
+                              radius, measured, int(first[best]))
         self._last_near = tick * self.control_steps + int(steps.max(initial=0))
         return choice
 
     def _choice(self, candidate: int, clearance: float, still: float, feasible: int,
-                reason: str, tick: int, radius: float, measured: int = 1) -> Choice:
+                reason: str, tick: int, radius: float, measured: int = 1,
+                hit_part: int = -1) -> Choice:
         c = self.candidates
         return Choice(candidate, c.actions[candidate].copy(), clearance, still,
-                      float(c.effort[candidate]), feasible, reason, tick, radius, measured)
+                      float(c.effort[candidate]), feasible, reason, tick, radius, measured,
+                      self.twin.shapes.names[hit_part] if hit_part >= 0 else "")
 
     def _decide(self, obs: np.ndarray, row: _Row) -> Choice:
         """Return this tick's choice for one simulation, updating its plan ``row``."""
@@ -851,28 +878,39 @@ def _path_clearances(points: np.ndarray, steps: np.ndarray, candidates: np.ndarr
                      start: np.ndarray, delay: np.ndarray, waiting: bool,
                      hold_centers: np.ndarray, hold_rotations: np.ndarray,
                      centers: np.ndarray, rotations: np.ndarray, parts: np.ndarray,
-                     types: np.ndarray, sizes: np.ndarray, out: np.ndarray) -> None:
+                     types: np.ndarray, sizes: np.ndarray, radius: float, out: np.ndarray,
+                     first: np.ndarray) -> None:
     """Fill ``out`` (k,) with the least distance m of the path ``points`` (u, m, 3) to the
     ``parts`` of each of ``candidates`` (k,) (``PlannerPolicy.clearances``, before the
-    radius): path group g meets candidate j's recorded pose ``centers``, ``rotations``
-    (c, s, n, 3[, 3]) at step ``start[j] + steps[g] - delay[j]`` (at least 0, at most the
-    last), or, ``waiting`` and ``steps[g] < delay[j]``, the held pose ``hold_centers``,
-    ``hold_rotations`` (n, 3[, 3]). Compiled: one pass, no gathered copies of the poses."""
+    radius), and ``first`` (k,) with the part the path touches first (the nearest of the
+    first path group within ``radius`` m of one; -1 where none is): path group g meets
+    candidate j's recorded pose ``centers``, ``rotations`` (c, s, n, 3[, 3]) at step
+    ``start[j] + steps[g] - delay[j]`` (at least 0, at most the last), or, ``waiting`` and
+    ``steps[g] < delay[j]``, the held pose ``hold_centers``, ``hold_rotations`` (n, 3[, 3]).
+    Compiled: one pass, no gathered copies of the poses."""
     last = centers.shape[1] - 1
     for j in range(candidates.shape[0]):
         best = np.inf
+        first[j] = -1
         for g in range(steps.shape[0]):
             held = waiting and steps[g] < delay[j]
             s = min(max(start[j] + steps[g] - delay[j], 0), last)
+            nearest, nearest_part = np.inf, -1
             for p in parts:
                 if held:
                     cen, rot = hold_centers[p], hold_rotations[p]
                 else:
                     cen, rot = centers[candidates[j], s, p], rotations[candidates[j], s, p]
+                least = np.inf
                 for m in range(points.shape[1]):
-                    best = min(best, posed_part_distance(
+                    least = min(least, posed_part_distance(
                         points[g, m, 0], points[g, m, 1], points[g, m, 2], cen, rot,
                         types[p], sizes[p]))
+                if least < nearest:
+                    nearest, nearest_part = least, p
+            best = min(best, nearest)
+            if first[j] < 0 and nearest < radius:
+                first[j] = nearest_part
         out[j] = best
 
 

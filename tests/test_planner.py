@@ -154,19 +154,38 @@ def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
     assert first.reason in ("dodge", "best effort")
 
 
-def test_a_held_best_effort_is_kept_until_some_candidate_clears(planner: PlannerPolicy) -> None:
+def test_a_held_best_effort_is_kept_until_some_candidate_clears(
+        rig: Twin, planner: PlannerPolicy) -> None:
     n = len(planner.candidates.actions)
     allowed, steps = np.ones(n, dtype=bool), np.array([10])
     clearance = np.full(n, -0.05)
     clearance[[3, 7]] = -0.01, 0.02  # 7 comes closest to clearing (by 3 cm more), none clears
-    assert planner._choose(clearance, allowed, 0.05, 5, None, steps).candidate == 7
-    kept = planner._choose(clearance, allowed, 0.05, 5, 3, steps)
+    first = np.where(clearance < 0, rig.part_index("chest"), -1)
+    assert planner._choose(clearance, first, allowed, 0.05, 5, None, steps).candidate == 7
+    kept = planner._choose(clearance, first, allowed, 0.05, 5, 3, steps)
     assert (kept.candidate, kept.reason) == (3, "best effort")
     allowed[3] = False  # struck off (it would fall): the closest to clearing instead
-    assert planner._choose(clearance, allowed, 0.05, 5, 3, steps).candidate == 7
+    assert planner._choose(clearance, first, allowed, 0.05, 5, 3, steps).candidate == 7
     allowed[3], clearance[9] = True, planner.choose_margin_m + 0.01  # one clears: take it
-    dodge = planner._choose(clearance, allowed, 0.05, 5, 3, steps)
+    first[9] = -1
+    dodge = planner._choose(clearance, first, allowed, 0.05, 5, 3, steps)
     assert (dodge.candidate, dodge.reason) == (9, "dodge")
+
+
+def test_a_hit_no_pose_escapes_is_taken_on_the_least_vulnerable_part(
+        rig: Twin, planner: PlannerPolicy) -> None:
+    n = len(planner.candidates.actions)
+    allowed, steps = np.ones(n, dtype=bool), np.array([10])
+    clearance = np.full(n, -0.05)
+    first = np.full(n, rig.part_index("head"))
+    clearance[[3, 7, 8]] = -0.01, -0.04, -0.03  # 3 comes closest, but on the head
+    first[[7, 8]] = rig.part_index("left_shin"), rig.part_index("left_shin")
+    choice = planner._choose(clearance, first, allowed, 0.05, 5, None, steps)
+    # The shin is the least vulnerable part: of the two taking it there, the closer.
+    assert (choice.candidate, choice.reason, choice.hit_part) == (8, "best effort", "left_shin")
+    assert "taken on the left shin" in choice.explain()
+    clearance[5], first[5] = 0.005, -1  # one that misses, if by less than the margin, first
+    assert planner._choose(clearance, first, allowed, 0.05, 5, None, steps).candidate == 5
 
 
 def test_a_joint_already_on_its_way_to_a_pose_costs_that_pose_no_wait(
@@ -237,18 +256,25 @@ def test_clearance_is_the_path_s_distance_to_each_pose_when_it_gets_there(
     q = np.zeros(rig.n_joints)
     q[rig.desc.joint_names.index("waist_pitch")] = 0.3
     hold = rig.pose(q)
+    touched = 0
     for held in (None, hold):
-        got = planner.clearances(points, steps, 0.05, candidates, start, delay, held)
+        got, first = planner.contacts(points, steps, 0.05, candidates, start, delay, held)
         for j, k in enumerate(candidates):
-            least = np.inf
+            least, part = np.inf, -1
             for g, step in enumerate(steps):
                 if held is not None and step < delay[j]:
                     pose = (held.part_centers, held.part_rotations)
                 else:
                     s = min(max(start[j] + step - delay[j], 0), c.n_steps - 1)
                     pose = (c.centers[k, s], c.rotations[k, s])
-                least = min(least, float(part_distances(points[g], *pose, rig.shapes).min()))
+                gaps = part_distances(points[g], *pose, rig.shapes).min(axis=0)  # (n,)
+                least = min(least, float(gaps.min()))
+                if part < 0 and gaps.min() < 0.05:
+                    part = int(np.argmin(gaps))  # the part the sphere reaches first
             assert got[j] == pytest.approx(least - 0.05, abs=1e-5)
+            assert first[j] == part
+            touched += part >= 0
+    assert 0 < touched < 2 * len(candidates)  # both kinds were checked
 
 
 def test_way_back_is_recorded_once_and_then_read_from_the_cache(
