@@ -10,10 +10,11 @@
 2. It knows what each of a few hundred candidate poses does over time: when the planner
    is built, each candidate's targets are held from the still pose in the physics twin
    itself, the setpoints moving as the servos' profile moves them (speed and acceleration
-   limits, the crouch coordinated, as in ``sim.dodge``), and the part poses and the CoM's
-   margin in the support polygon are recorded every physics step. Each candidate's effort
-   is the paper's step price of holding it (``sim.rewards.step_alphas`` through Equation
-   1, less the still pose's), plus a little per radian of joint travel to break ties.
+   limits, the crouch coordinated) behind the balance guard, as in ``sim.dodge``, and the
+   part poses and the CoM's margin in the support polygon are recorded every physics
+   step. Each candidate's effort is the paper's step price of holding it
+   (``sim.rewards.step_alphas`` through Equation 1, less the still pose's), plus a little
+   per radian of joint travel to break ties.
 3. The clearance of each candidate is the closest its parts come to the predicted path
    (``sim.geometry.part_distances``), each path point measured against the pose the
    candidate will have reached at the time the sphere gets there.
@@ -72,9 +73,11 @@ import numpy as np
 from mujoco import batch as mjbatch
 
 import sim.actions
+import sim.balance_guard
 import sim.perturbation
 from sim import cache
 from sim.actions import ACTION_NAMES
+from sim.balance_guard import guard_targets
 from sim.config import load_config
 from sim.description import Description
 from sim.geometry import BOX, CAPSULE, GRAVITY, part_distances, posed_part_distance
@@ -102,10 +105,10 @@ above the path sampling's error (about 1 cm) and the twin's servo sag."""
 KEEP_MARGIN_M = 0.015
 """A held choice is kept while it still clears the newest prediction by this (hysteresis)."""
 BALANCE_MARGIN_M = 0.01
-"""A candidate's CoM must stay this far inside the support polygon over its whole motion.
-Below the balance guard's 2 cm floor (``sim.balance_guard``), which trims the last of many
-of its motions (277 of the 600 development throws); at 2 cm it dodged 32.5% of them
-rather than 34.8%, guarded in 367."""
+"""A candidate's CoM must stay this far inside the support polygon over its whole motion
+(recorded behind the balance guard, ``sim.balance_guard``, whose 2 cm floor trims the last
+of many motions). Before the recorded motions went through the guard, at 2 cm it dodged
+32.5% of the 600 development throws rather than 34.8%; since, at 0.5 cm the same 41.8%."""
 PATH_SPACING_M = 0.02
 """Largest spacing of the predicted path's points (a point sits at most half a spacing from
 the path's closest approach)."""
@@ -227,9 +230,10 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
     after every physics step with a function that returns the poses and with the CoMs
     (k, 3) m.
 
-    The setpoints move as in ``sim.dodge.DodgeTask.step`` (the servos' profile), one
-    simulation per row on a ``mujoco.batch.Batch``; the sphere stays parked. The twin's
-    servos and body are changed by ``variant`` (``sim.perturbation.TwinChanges``).
+    The setpoints move as in ``sim.dodge.DodgeTask.step`` (the servos' profile, behind the
+    balance guard of the task config's lookahead), one simulation per row on a
+    ``mujoco.batch.Batch``; the sphere stays parked. The twin's servos and body are changed
+    by ``variant`` (``sim.perturbation.TwinChanges``).
     """
     k = len(targets)
     desc = twin.desc
@@ -260,9 +264,12 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
 
     root = twin.root_body
     on_step(pose, subtree_com[:, root])
+    lookahead_s = load_config(desc.name).episode.guard_lookahead_s
+    margin = previous_margin = twin.polygon.signed_margin(subtree_com[:, root, :2])
     for step in range(round(duration_s / dt)):
         released = step * dt >= release_s
-        goal = np.where(released[:, None], 0.0, targets)
+        goal, _ = guard_targets(np.where(released[:, None], 0.0, targets), act, margin,
+                                previous_margin, dt, lookahead_s)
         setpoint, velocity = twin.actions.step_setpoints(act, velocity, goal, dt,
                                                          returning=released)
         ctrl[:] = (setpoint - act) / dt
@@ -270,6 +277,7 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
         for _ in range(substeps):
             b.step(nstep=1, stage=mujoco.mjtStage.mjSTAGE_POS)
             on_step(pose, subtree_com[:, root])
+        previous_margin, margin = margin, twin.polygon.signed_margin(subtree_com[:, root, :2])
 
 
 def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJECTORY_S,
@@ -324,7 +332,9 @@ def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, nthread: 
     key = cache.cache_key(twin.spec.to_xml(), paces, actions.tobytes(), held.tobytes(),
                           RELEASE_S.tobytes(), repr((RETURN_S, BALANCE_VARIANTS)),
                           mujoco.__version__,
-                          modules=(sys.modules[__name__], sim.actions, sim.perturbation))
+                          repr(load_config(twin.desc.name).episode.guard_lookahead_s),
+                          modules=(sys.modules[__name__], sim.actions, sim.perturbation,
+                                   sim.balance_guard))
     shape = (len(actions), len(RELEASE_S))
     margins = cache.load("planner-returns", key, shape)
     if margins is None:

@@ -110,20 +110,26 @@ def test_demo_explains_each_throw(capsys: pytest.CaptureFixture[str]) -> None:
     assert all("clearance" in line and "effort" in line for line in lines)
 
 
-def test_way_back_from_a_deep_crouch_can_tip_the_human_over(human: Twin) -> None:
+def test_way_back_from_a_deep_crouch_is_checked_behind_the_balance_guard(
+        human: Twin, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.planner
     from sim.perturbation import Perturbation
     from sim.planner import AS_DESCRIBED, release_margins
 
-    # Full crouch, waist pitched back: let go while the crouch still goes down, the return
-    # tips the body over; let go once it has settled, it does not.
+    # Full crouch, waist pitched back: let go while the crouch still goes down, and the
+    # return would tip the body over; behind the task's balance guard, which the recorded
+    # motion goes through as the task's does, it keeps the feet (the setpoints stop).
     pose = np.array([1, 0, -1, 0, 0, 0, 0], dtype=np.float32)
-    [[early, late]] = release_margins(human, pose[None], np.array([0.4, 0.8]),
-                                      variants=(AS_DESCRIBED,))
+    release = np.array([0.4, 0.8])
+    [guarded] = release_margins(human, pose[None], release, variants=(AS_DESCRIBED,))
+    assert (guarded > 0).all()
+    # A heavier body sags further: the check holds for it too, and it comes closer.
+    heavier = (AS_DESCRIBED, Perturbation(mass_scale=1.2))
+    assert release_margins(human, pose[None], release, variants=heavier).min() < guarded.min()
+    with monkeypatch.context() as m:
+        m.setattr(sim.planner, "guard_targets", lambda targets, *args: (targets, None))
+        [[early, late]] = release_margins(human, pose[None], release, variants=(AS_DESCRIBED,))
     assert early < 0 < late
-    # A servo twice as damped lags on the way back: the settled crouch tips over too, and a
-    # check that holds for both twins refuses it either way.
-    damped = (AS_DESCRIBED, Perturbation(damping_scale=2.0))
-    assert (release_margins(human, pose[None], np.array([0.4, 0.8]), variants=damped) < 0).all()
 
 
 def _observed(rig: Twin, q: np.ndarray, position: np.ndarray, velocity: np.ndarray,
