@@ -11,7 +11,8 @@ action becomes joint targets once the sphere it sees threatens the body (the neu
 otherwise: ``ActionMap.hold_neutral``, ``sim.threat``), the
 servo setpoints move toward them as the servos' profile moves them (speed and acceleration
 limits: ``ActionMap.step_setpoints``) and the physics advances. The
-episode ends when the sphere hits a part (terminal hit reward), when the CoM leaves the
+episode ends when the sphere hits a part (terminal hit reward: its free path through the
+step touches a part, or it ends the step touching one), when the CoM leaves the
 support polygon (fall), or ``settle_s`` after the sphere passed untouched (dodge reward at
 the pass; the sphere is then gone and the body goes back to neutral, which measures how
 long that takes); it is truncated at the time limit.
@@ -28,7 +29,7 @@ from mujoco import batch as mjbatch
 from sim.balance_guard import guard_targets
 from sim.batch_observation import BatchLayout, observe_batch
 from sim.config import DodgeConfig
-from sim.geometry import held_clearance, path_samples, swept_contact
+from sim.geometry import GRAVITY, held_clearance, part_distances, path_samples, swept_contact
 from sim.observation import OBSERVATION_NAMES
 from sim.perturbation import Perturbation, Randomization, SeenSphere, TwinChanges
 from sim.rewards import REWARD_TERMS, RewardBodies, held_clearance_potential
@@ -52,6 +53,10 @@ PATH_SPACING_M = 0.01
 adjacent parts it touches first, and far below the thinnest part plus a sphere's diameter."""
 BODY_MOTION_BOUND_M = 0.1
 """Upper bound of how far any part moves in one control step (5 rad/s at 1 m for 20 ms)."""
+BOUNCE_M_S = 0.05
+"""A sphere whose velocity changed over a step by more than this beyond gravity's, m/s, has
+touched the body (only the body's parts collide with it). A tick's jitter moves the free
+flight's change by a hundredth of that; the grazes it catches bend the path by 1-3 m/s."""
 HELD_POINTS = 32
 """Points sampling the stretch of a sphere's path near the body for the held-clearance
 shaping (about 4 cm apart for the envelope's throws: a price, not a hit check)."""
@@ -417,6 +422,19 @@ class DodgeTask:
                 (pose.part_centers[near], pose.part_rotations[near]),
                 self.ncon[near] == 0, self.radius[near], twin.shapes)
             self.min_clearance[near] = np.minimum(self.min_clearance[near], path_gap)
+        # A sphere that MuJoCo pushed off a part touched it, whatever the free path's samples
+        # against the blended poses say: its velocity changed by more than gravity's, or it
+        # ends the step on the part. Grazes pass those samples a fraction of a millimetre
+        # outside (a held pose grazed the head 0.4 mm deep); without this they counted as
+        # dodges, the sphere bouncing away (4 of the ceiling's 112 held-out throws).
+        step_s = self.dt if self.timestep is None else twin.desc.n_substeps * self.timestep
+        bent = np.abs(end_vel - start_vel - GRAVITY * np.reshape(step_s, (-1, 1))).max(axis=1)
+        inside = np.nonzero(flying & ~hit & ((gaps < 0) | (bent > BOUNCE_M_S)))[0]
+        if len(inside):
+            touched = part_distances(self.qpos[inside, None, qa:qa + 3],
+                                     pose.part_centers[inside], pose.part_rotations[inside],
+                                     twin.shapes)[:, 0, :]
+            hit[inside], hit_part[inside] = True, np.argmin(touched, axis=1)
         self.end_pose = pose
         self.last_gap = np.where(flying, gaps, np.inf)
         self.min_clearance = np.where(flying, np.minimum(self.min_clearance, self.last_gap),

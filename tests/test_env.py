@@ -155,3 +155,33 @@ def test_body_holds_neutral_while_no_sphere_flies() -> None:
     assert np.abs(angles_arr[:14]).max() < 0.01           # before the launch (15 steps)
     assert angles_arr[flying_arr].max() > 0.5              # leaning while it flies
     assert abs(angles_arr[-1] - twin.still_q[roll]) < 0.01  # back after the pass
+
+
+def test_a_sphere_that_ends_a_step_touching_a_part_has_hit_it(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.dodge
+    from sim.config import load_config
+    from sim.dodge import OUTCOMES, DodgeTask
+    from sim.evaluate import eval_config
+    from sim.geometry import GRAVITY
+    from sim.twin import Twin
+
+    rig = Twin("rig")
+    # The swept path test blind (as when a graze passes its samples a fraction of a
+    # millimetre outside): what MuJoCo did to the sphere must tell the touch, its path bent
+    # off the head or the sphere ending a step on it.
+    monkeypatch.setattr(sim.dodge, "swept_contact", lambda position, *args: (
+        np.zeros(len(position), dtype=bool), np.full(len(position), -1),
+        np.full(len(position), np.inf)))
+    head = rig.still_pose.part_centers[rig.part_index("head")]
+    start, flight = head + np.array([2.0, 0.0, 0.0]), 0.4
+    velocity = (head - start - 0.5 * GRAVITY * flight**2) / flight
+    task = DodgeTask(rig, eval_config(load_config("rig")), 1, nthread=1)
+    task.reset(np.arange(1), [Throw(tuple(start), tuple(velocity), 0.05, "head", "front")])
+    still = np.zeros((1, 7), dtype=np.float32)
+    for _ in range(task.max_steps):
+        result = task.step(still)
+        if result.terminated[0] or result.truncated[0]:
+            break
+    assert OUTCOMES[result.outcome[0]] == "hit"
+    assert rig.shapes.names[result.hit_part[0]] == "head"
