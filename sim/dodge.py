@@ -8,14 +8,14 @@ single env seeded s + i exactly.
 An episode: the rig stands at neutral; after the launch delay the sphere is thrown (a
 sampled throw, or one given); every control step with the sphere in flight the policy's
 action becomes joint targets once the sphere it sees threatens the body (the neutral pose
-otherwise: ``ActionMap.hold_neutral``, ``sim.threat``), the
-servo setpoints move toward them as the servos' profile moves them (speed and acceleration
-limits: ``ActionMap.step_setpoints``) and the physics advances. The
-episode ends when the sphere hits a part (terminal hit reward: its free path through the
-step touches a part, or it ends the step touching one), when the CoM leaves the
-support polygon (fall), or ``settle_s`` after the sphere passed untouched (dodge reward at
-the pass; the sphere is then gone and the body goes back to neutral, which measures how
-long that takes); it is truncated at the time limit.
+otherwise: ``ActionMap.hold_neutral``, ``sim.threat``), the servo setpoints move toward
+them as the servos' profile moves them (speed and acceleration limits:
+``ActionMap.step_setpoints``) and the physics advances. The episode ends when the sphere
+hits a part (terminal hit reward: its free path through the step touches a part, or MuJoCo
+bent its path off one, or it ends the step on one), when the CoM leaves the support
+polygon (fall), or ``settle_s`` after the sphere passed untouched (dodge reward at the
+pass; the sphere is then gone and the body goes back to neutral, which measures how long
+that takes); it is truncated at the time limit.
 """
 
 from __future__ import annotations
@@ -426,7 +426,8 @@ class DodgeTask:
         # against the blended poses say: its velocity changed by more than gravity's, or it
         # ends the step on the part. Grazes pass those samples a fraction of a millimetre
         # outside (a held pose grazed the head 0.4 mm deep); without this they counted as
-        # dodges, the sphere bouncing away (4 of the ceiling's 112 held-out throws).
+        # dodges, the sphere bouncing away (4 of the 108 throws that the ceiling's held poses
+        # dodged among the first 100 of each held-out family).
         step_s = self.dt if self.timestep is None else twin.desc.n_substeps * self.timestep
         bent = np.abs(end_vel - start_vel - GRAVITY * np.reshape(step_s, (-1, 1))).max(axis=1)
         inside = np.nonzero(flying & ~hit & ((gaps < 0) | (bent > BOUNCE_M_S)))[0]

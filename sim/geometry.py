@@ -62,8 +62,8 @@ class PartShapes:
 
     @property
     def hit_weights(self) -> np.ndarray:
-        """Return (n,) each part's weight in the hit score: 1 for rank 1 (the most
-        vulnerable), falling by one part in the highest rank per rank (``sim.evaluate``)."""
+        """Return (n,) each part's weight in the hit score (``sim.evaluate``): 1 for rank 1
+        (the most vulnerable), ``1 / top`` for the highest rank ``top``, linear between."""
         top = int(self.vulnerability.max())
         return (top + 1 - self.vulnerability) / top
 

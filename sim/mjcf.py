@@ -3,8 +3,8 @@
 The model holds the rig's bodies (one geom each, colliding only with the sphere, so that a
 hit sphere bounces off), a hinge and a servo-like actuator per joint, and the free sphere
 ``ball``. Hits are not read from MuJoCo's contacts: ``sim.geometry`` measures the sphere's
-distance to every part along its swept path, which no thin part can tunnel through, and
-at the end of each step, where a sphere MuJoCo pushed off a part can still be touching it.
+distance to every part along its swept path, which no thin part can tunnel through; a
+sphere whose path MuJoCo bent (a graze that path passes outside) has hit too (``sim.dodge``).
 
 Servo model: each actuator integrates its control (a setpoint velocity, rad/s, limited to
 the joint's max speed) into its activation (the setpoint, limited to the joint range) and
