@@ -310,3 +310,35 @@ def test_way_back_is_recorded_once_and_then_read_from_the_cache(
     assert slower.spec.to_xml() == rig.spec.to_xml()
     with pytest.raises(AssertionError, match="measured again"):
         record_candidates(slower, actions)
+
+
+def test_a_candidate_s_recorded_motion_is_the_task_s_behind_the_balance_guard(
+        rig: Twin, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sim.planner
+    from sim.config import load_config
+    from sim.dodge import DodgeTask
+    from sim.evaluate import eval_config
+    from sim.planner import record_candidates
+
+    # A full crouch with the waist turned, pitched forward and rolled: the guard stops it
+    # short of its targets, as the task does, or the planner predicts a pose never reached.
+    poses = np.array([[0, 0, 0, 0, 0, 0, 0], [1, 1, 1, 1, 0, -1, 1]], dtype=np.float32)
+    head = rig.part_index("head")
+    recorded = record_candidates(rig, poses).centers[1, :, head]
+    task = DodgeTask(rig, eval_config(load_config("rig")), 1, nthread=1)
+    start, flight = _head(rig) + np.array([3.0, 0.5, 0.3]), 0.9
+    task.reset(np.arange(1), [_aimed(rig, _head(rig), start, flight)])
+    moved: list[np.ndarray] = []
+    for _ in range(40):
+        task.step(poses[1:])
+        centre = task.end_pose.part_centers[0, head].copy()
+        if moved or np.abs(centre - _head(rig)).max() > 1e-6:
+            moved.append(centre)  # the body acts from the first tick the sphere threatens
+    substeps = rig.desc.n_substeps
+    ticks = np.arange(1, 30)
+    np.testing.assert_allclose(np.array(moved)[ticks - 1], recorded[ticks * substeps],
+                               atol=1e-4)
+    with monkeypatch.context() as m:
+        m.setattr(sim.planner, "guard_targets", lambda targets, *args: (targets, None))
+        unguarded = record_candidates(rig, poses).centers[1, :, head]
+    assert np.abs(unguarded[ticks * substeps] - recorded[ticks * substeps]).max() > 0.05
