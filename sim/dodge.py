@@ -425,7 +425,7 @@ class DodgeTask:
         # A sphere that MuJoCo pushed off a part touched it, whatever the free path's samples
         # against the blended poses say: its velocity changed by more than gravity's, or it
         # ends the step on the part. Grazes pass those samples a fraction of a millimetre
-        # outside (a held pose grazed the head 0.4 mm deep); without this they counted as
+        # outside (a held pose grazed the chest 0.4 mm deep); without this they counted as
         # dodges, the sphere bouncing away (4 of the 108 throws that the ceiling's held poses
         # dodged among the first 100 of each held-out family).
         step_s = self.dt if self.timestep is None else twin.desc.n_substeps * self.timestep
