@@ -222,16 +222,22 @@ class Candidates:
         return self.centers.shape[1]
 
 
+def _guard_lookahead(twin: Twin) -> float:
+    """Return the balance guard's lookahead, s, of ``twin``'s task config."""
+    return load_config(twin.desc.name).episode.guard_lookahead_s
+
+
 def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s: float,
              on_step: Callable[[Callable[[], BodyPose], np.ndarray], None],
-             nthread: int = 1, variant: Perturbation = AS_DESCRIBED) -> None:
+             lookahead_s: float, nthread: int = 1, variant: Perturbation = AS_DESCRIBED
+             ) -> None:
     """Hold ``targets`` (k, n_joints) rad from the still pose in the twin, each simulation
     until its ``release_s`` (k,) s and then neutral, for ``duration_s``; call ``on_step``
     after every physics step with a function that returns the poses and with the CoMs
-    (k, 3) m.
+    (k, 3) m. ``lookahead_s`` is the balance guard's (``_guard_lookahead``).
 
     The setpoints move as in ``sim.dodge.DodgeTask.step`` (the servos' profile, behind the
-    balance guard of the task config's lookahead), one simulation per row on a
+    balance guard), one simulation per row on a
     ``mujoco.batch.Batch``; the sphere stays parked. The twin's servos and body are changed
     by ``variant`` (``sim.perturbation.TwinChanges``).
     """
@@ -264,7 +270,6 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
 
     root = twin.root_body
     on_step(pose, subtree_com[:, root])
-    lookahead_s = load_config(desc.name).episode.guard_lookahead_s
     margin = previous_margin = twin.polygon.signed_margin(subtree_com[:, root, :2])
     for step in range(round(duration_s / dt)):
         released = step * dt >= release_s
@@ -297,13 +302,15 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
         final[:] = [BodyPose(pose.part_centers.copy(), pose.part_rotations.copy(),
                              pose.body_rotations.copy(), pose.com.copy())]
 
-    _rollout(twin, targets, np.full(len(targets), np.inf), duration_s, record, nthread)
+    lookahead_s = _guard_lookahead(twin)
+    _rollout(twin, targets, np.full(len(targets), np.inf), duration_s, record, lookahead_s,
+             nthread)
     least = np.stack(margins, axis=1).min(axis=1)
     for variant in BALANCE_VARIANTS:  # the balance must hold for a changed twin too
         margins.clear()
         _rollout(twin, targets, np.full(len(targets), np.inf), duration_s,
                  lambda get_pose, com: margins.append(twin.polygon.signed_margin(com[:, :2])),
-                 nthread, variant)
+                 lookahead_s, nthread, variant)
         least = np.minimum(least, np.stack(margins, axis=1).min(axis=1))
     c = np.stack(centers, axis=1)
     r = np.stack(rotations, axis=1)
@@ -317,14 +324,16 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
         effort=holding_effort(twin, final[0], targets),
         step_s=twin.desc.control_period / twin.desc.n_substeps,
         reach_centers=(low + high) / 2, reach_half=(high - low) / 2, reach_bound=bound,
-        return_margins=_return_margins(twin, np.asarray(actions), least > 0, nthread))
+        return_margins=_return_margins(twin, np.asarray(actions), least > 0, lookahead_s,
+                                       nthread))
 
 
-def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, nthread: int
-                    ) -> np.ndarray:
+def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, lookahead_s: float,
+                    nthread: int) -> np.ndarray:
     """Return ``Candidates.return_margins`` for ``actions`` (c, 7), of which those ``held``
     (c,) keep their balance: ``release_margins`` (20-45 s for the default grid), kept in
-    ``sim.cache`` under the twin's model, its setpoints' paces, the inputs and this code."""
+    ``sim.cache`` under the twin's model, its setpoints' paces, the guard's ``lookahead_s``,
+    the inputs and this code."""
     # The setpoints' profile and return speeds (the description's fractions) are not in the
     # model's XML, and they shape every way back.
     paces = b"".join(np.ascontiguousarray(getattr(twin.actions, f.name), dtype=float).tobytes()
@@ -332,7 +341,7 @@ def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, nthread: 
     key = cache.cache_key(twin.spec.to_xml(), paces, actions.tobytes(), held.tobytes(),
                           RELEASE_S.tobytes(), repr((RETURN_S, BALANCE_VARIANTS)),
                           mujoco.__version__,
-                          repr(load_config(twin.desc.name).episode.guard_lookahead_s),
+                          repr(lookahead_s),
                           modules=(sys.modules[__name__], sim.actions, sim.perturbation,
                                    sim.balance_guard))
     shape = (len(actions), len(RELEASE_S))
@@ -359,6 +368,7 @@ def release_margins(twin: Twin, actions: np.ndarray, release_s: np.ndarray = REL
     least margin over the twin changed by each of ``variants``; one batch of c simulations
     per release time and variant."""
     targets = twin.actions.targets(np.asarray(actions))
+    lookahead_s = _guard_lookahead(twin)
     least = np.full((len(targets), len(release_s)), np.inf)
     for j, release in enumerate(np.asarray(release_s, dtype=float)):
         column = least[:, j]
@@ -369,7 +379,7 @@ def release_margins(twin: Twin, actions: np.ndarray, release_s: np.ndarray = REL
 
         for variant in variants:
             _rollout(twin, targets, np.full(len(targets), release), release + return_s,
-                     track, nthread, variant)
+                     track, lookahead_s, nthread, variant)
     return least
 
 

@@ -14,6 +14,7 @@ import sim  # noqa: F401  (registers hil/Dodge-v0)
 from sim.env import DodgeEnv
 from sim.observation import N_OBS, OBSERVATION_NAMES
 from sim.throws import Throw
+from sim.twin import Twin
 from sim.vec_env import DodgeVecEnv
 
 
@@ -158,15 +159,13 @@ def test_body_holds_neutral_while_no_sphere_flies() -> None:
 
 
 def test_a_sphere_that_ends_a_step_touching_a_part_has_hit_it(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+        rig: Twin, monkeypatch: pytest.MonkeyPatch) -> None:
     import sim.dodge
     from sim.config import load_config
     from sim.dodge import OUTCOMES, DodgeTask
     from sim.evaluate import eval_config
     from sim.geometry import GRAVITY
-    from sim.twin import Twin
 
-    rig = Twin("rig")
     # The swept path test blind (as when a graze passes its samples a fraction of a
     # millimetre outside): what MuJoCo did to the sphere must tell the touch, its path bent
     # off the head or the sphere ending a step on it.
