@@ -131,6 +131,10 @@ throws at 30 Hz with 20 mm) but a whole search takes 7-8 ms of ``hil run``'s 20 
 STILL_TOLERANCE_RAD = math.radians(3.0)
 """At first sight a body whose joints are all this close to neutral stands still (in its
 recorded still pose); otherwise the track was lost and found again mid-dodge."""
+AT_REST_RAD_S = 0.05
+"""A body still at neutral whose joints all move slower than this, rad/s (the crouch in
+shares/s), has not begun the chosen motion: the threat gate holds it. One tick after a
+command the servos' profile has them at 0.5-0.8 rad/s."""
 PREDICTED_M = 0.002
 PREDICTED_M_S = 0.02
 """A sphere this close (m, m/s) to where the last tick's prediction put it flies as
@@ -173,6 +177,7 @@ _DISTANCE = OBSERVATION_NAMES.index("sphere_distance")
 _COM = OBSERVATION_NAMES.index("com_x")
 _COM_DZ = OBSERVATION_NAMES.index("com_dz")
 _UPPER = slice(OBSERVATION_NAMES.index("waist_yaw"), OBSERVATION_NAMES.index("neck_roll") + 1)
+_RATES = slice(OBSERVATION_NAMES.index("crouch_rate"), OBSERVATION_NAMES.index("neck_roll_vel") + 1)
 _CROUCH = OBSERVATION_NAMES.index("crouch")
 
 
@@ -474,6 +479,7 @@ class _Row:
     committed: bool = False
     expected_m: float = float("inf")
     moved: bool = False
+    begun: bool = False
     last_near: int = -1
     looked: int = 0
     next_position: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
@@ -566,6 +572,11 @@ class PlannerPolicy:
         d = part_distances(position[None, :], centers, rotations, self.twin.shapes)
         radius = float(d.min()) - float(obs[_DISTANCE])
         return radius if 0.0 < radius < 1.0 else self.default_radius_m
+
+    def _at_rest(self, obs: np.ndarray) -> bool:
+        """Return whether the body in ``obs`` stands still at neutral (``AT_REST_RAD_S``)."""
+        return bool(np.abs(self._joint_q(obs)).max() <= STILL_TOLERANCE_RAD
+                    and np.abs(obs[_RATES]).max() < AT_REST_RAD_S)
 
     def _joint_q(self, obs: np.ndarray) -> np.ndarray:
         """Return the joint angles (n_joints,) rad in ``obs`` (crouch as its pose's share)."""
@@ -788,6 +799,19 @@ class PlannerPolicy:
             self._hold(row, choice)
             return choice
         radius = row.radius_m
+        if row.candidate != 0 and not row.begun:
+            row.begun = not self._at_rest(obs)
+            if not row.begun:
+                # The chosen motion has not begun: the threat gate holds the body at neutral
+                # until the sphere as seen threatens it (under a noisy tracker, 1-20 ticks
+                # after first sight), or the command is still on its way. Choose again from
+                # the still pose with the newest estimate rather than take the body to be
+                # that far into its recorded motion.
+                self._expect(row, position, velocity)
+                row.moved = False
+                choice = self.plan(position, velocity, radius, tick)
+                self._hold(row, choice)
+                return choice
         held, at = row.candidate, min(row.ticks_held * self.control_steps,
                                       self.candidates.n_steps - 1)
         row.ticks_held += 1

@@ -133,17 +133,18 @@ def test_way_back_from_a_deep_crouch_is_checked_behind_the_balance_guard(
 
 
 def _observed(rig: Twin, q: np.ndarray, position: np.ndarray, velocity: np.ndarray,
-              radius: float) -> np.ndarray:
-    """Return the observation (N_OBS,) of the body at rest at joint angles ``q`` (n,) rad
-    and a sphere at ``position`` (3,) m flying at ``velocity`` (3,) m/s."""
+              radius: float, qd: np.ndarray | None = None) -> np.ndarray:
+    """Return the observation (N_OBS,) of the body at joint angles ``q`` (n,) rad moving at
+    ``qd`` (n,) rad/s (None: at rest) and a sphere at ``position`` (3,) m flying at
+    ``velocity`` (3,) m/s."""
     from sim.observation import SphereState, observe, sphere_clearance
 
     pose = rig.pose(q)
     sphere = SphereState(position, velocity, np.asarray(radius), np.asarray(True))
     gaps = sphere_clearance(pose, position, sphere.radius, rig.shapes)
     neutral_z = float(rig.pose(np.zeros(rig.n_joints)).com[2])
-    return observe(q, np.zeros(rig.n_joints), pose, sphere, gaps, rig.actions, rig.polygon,
-                   neutral_z)
+    return observe(q, np.zeros(rig.n_joints) if qd is None else qd, pose, sphere, gaps,
+                   rig.actions, rig.polygon, neutral_z)
 
 
 def test_sphere_found_again_mid_dodge_is_planned_from_where_the_body_is(
@@ -234,11 +235,12 @@ def test_a_held_best_effort_measures_the_grid_again_in_turn_against_each_new_est
 
     monkeypatch.setattr(planner, "clearances", recorded)
     looks = -(-int(planner.balanced.sum()) // LOOK_AGAIN)
+    moving = np.full(rig.n_joints, 0.5)  # the body has begun its motion (rad/s)
     for k in range(1, looks + 1):
         # Each tick the noisy estimate has moved by 3 mm: the held pose clears no better.
         seen = position + velocity * k * dt + 0.5 * GRAVITY * (k * dt) ** 2
         planner(_observed(rig, still, seen + [0.003 * (-1) ** k, 0.0, 0.0],
-                          velocity + GRAVITY * k * dt, 0.05)[None])
+                          velocity + GRAVITY * k * dt, 0.05, moving)[None])
         assert planner.last_choice[0] is not None
         assert planner.last_choice[0].candidate == first.candidate
     # (The held pose's own clearance is measured every tick too.)
@@ -246,6 +248,29 @@ def test_a_held_best_effort_measures_the_grid_again_in_turn_against_each_new_est
         m for m in measured if not np.array_equal(m, [first.candidate]))])
     others = np.nonzero(planner.balanced)[0]
     assert set(looked) == set(others[others != first.candidate])
+
+
+def test_a_body_the_threat_gate_holds_is_planned_for_from_the_still_pose_again(
+        rig: Twin, planner: PlannerPolicy) -> None:
+    # A noisy first estimate puts the sphere on the head; the gate holds the body at neutral
+    # (it moves only for a threat it is sure of), and the next estimate passes 40 cm over
+    # the head. The planner must not take the body to be a tick into the dodge it chose:
+    # that dodge clears the new path too, and would be held, where the still body clears it.
+    still, dt = np.zeros(rig.n_joints), rig.desc.control_period
+    position, velocity = _head(rig) + [0.0, 3.0, 0.0], np.array([0.0, -5.0, 2.94])  # 0.6 s
+    planner(np.zeros((3, N_OBS), dtype=np.float32))  # a fresh batch of three
+    planner(np.stack([_observed(rig, still, position, velocity, 0.05)] * 3))
+    first = planner.last_choice[0]
+    assert first is not None and first.reason == "dodge", planner.explain()
+    over = position + velocity * dt + [0.0, 0.0, 0.4]
+    at_rest = _observed(rig, still, over, velocity + GRAVITY * dt, 0.05)
+    begun = _observed(rig, still, over, velocity + GRAVITY * dt, 0.05,
+                      np.sign(planner._targets[first.candidate]) * 0.5)
+    planner(np.stack([at_rest, begun, at_rest]))
+    held, moving = planner.last_choice[0], planner.last_choice[1]
+    assert held is not None and (held.candidate, held.reason) == (0, "clear"), planner.explain()
+    # A body on its way holds the dodge it began, which still clears.
+    assert moving is not None and moving.candidate == first.candidate, planner.explain(1)
 
 
 def test_clearance_is_the_path_s_distance_to_each_pose_when_it_gets_there(
