@@ -803,10 +803,10 @@ class PlannerPolicy:
             row.begun = not self._at_rest(obs)
             if not row.begun:
                 # The chosen motion has not begun: the threat gate holds the body at neutral
-                # until the sphere as seen threatens it (under a noisy tracker, 1-20 ticks
-                # after first sight), or the command is still on its way. Choose again from
-                # the still pose with the newest estimate rather than take the body to be
-                # that far into its recorded motion.
+                # until the sphere as seen threatens it (at 30 Hz with 20 mm of noise 11
+                # ticks after first sight on average), or the command is still on its way
+                # (an action delay). Choose again from the still pose with the newest
+                # estimate rather than take the body to be that far into its recorded motion.
                 self._expect(row, position, velocity)
                 row.moved = False
                 choice = self.plan(position, velocity, radius, tick)
