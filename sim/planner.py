@@ -134,7 +134,9 @@ recorded still pose); otherwise the track was lost and found again mid-dodge."""
 AT_REST_RAD_S = 0.05
 """A body still at neutral whose joints all move slower than this, rad/s (the crouch in
 shares/s), has not begun the chosen motion: the threat gate holds it. One tick after a
-command the servos' profile has them at 0.5-0.8 rad/s."""
+command the servos' profile has them at 0.5-0.8 rad/s; a Dynamixel's present velocity
+comes in steps of 0.024 rad/s. A body read as moving when it is not is planned for as
+before this check: as if into its motion."""
 PREDICTED_M = 0.002
 PREDICTED_M_S = 0.02
 """A sphere this close (m, m/s) to where the last tick's prediction put it flies as
