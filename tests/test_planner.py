@@ -258,15 +258,15 @@ def test_a_body_the_threat_gate_holds_is_planned_for_from_the_still_pose_again(
     # that dodge clears the new path too, and would be held, where the still body clears it.
     still, dt = np.zeros(rig.n_joints), rig.desc.control_period
     position, velocity = _head(rig) + [0.0, 3.0, 0.0], np.array([0.0, -5.0, 2.94])  # 0.6 s
-    planner(np.zeros((3, N_OBS), dtype=np.float32))  # a fresh batch of three
-    planner(np.stack([_observed(rig, still, position, velocity, 0.05)] * 3))
+    planner(np.zeros((2, N_OBS), dtype=np.float32))  # a fresh batch of two
+    planner(np.stack([_observed(rig, still, position, velocity, 0.05)] * 2))
     first = planner.last_choice[0]
     assert first is not None and first.reason == "dodge", planner.explain()
     over = position + velocity * dt + [0.0, 0.0, 0.4]
     at_rest = _observed(rig, still, over, velocity + GRAVITY * dt, 0.05)
     begun = _observed(rig, still, over, velocity + GRAVITY * dt, 0.05,
                       np.sign(planner._targets[first.candidate]) * 0.5)
-    planner(np.stack([at_rest, begun, at_rest]))
+    planner(np.stack([at_rest, begun]))
     held, moving = planner.last_choice[0], planner.last_choice[1]
     assert held is not None and (held.candidate, held.reason) == (0, "clear"), planner.explain()
     # A body on its way holds the dodge it began, which still clears.
