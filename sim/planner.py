@@ -169,6 +169,14 @@ rather than 36.5%, with no falls either way over the robustness matrix. The pric
 twice the damping only: the ways back from its deeper poses are slower and the guard
 holds some of them a while, and 69% of those dodges are back at neutral within 1 s (100%
 with the check). The human's planner is unchanged by it."""
+MAX_SPEED_FRACTION = 0.99
+"""A candidate whose recorded motion from the still pose takes a joint past this fraction of
+its speed limit is not chosen. The servos' profile runs at 0.85 of each limit, but in 46 of
+the rig's 636 balanced poses (20 of the human's 490), every one of the rig's with the
+waist turned, pitched and rolled at once, the joints push each other to 0.99-1.02 of it.
+Struck off, the rig's planner dodged the same 41.8% of the 600 development throws, with the
+same hit score, and peaked at 0.99 of a limit rather than 1.01 (5 throws over 1.0 before,
+none after)."""
 TRAVEL_COST_PER_RAD = 0.001
 """Effort per radian of joint travel (breaks ties between poses of equal step price)."""
 
@@ -205,7 +213,8 @@ class Candidates:
     ``actions`` (c, 7); ``centers`` (c, s, n_parts, 3) m and ``rotations`` (c, s, n_parts,
     3, 3) the parts' poses after 0 .. s-1 physics steps of ``step_s`` s holding the
     candidate's targets; ``min_com_margin`` (c,) m the CoM's least margin inside the support
-    polygon over that motion; ``effort`` (c,) the price of holding the pose (0 for the
+    polygon over that motion; ``peak_speed`` (c,) the fastest joint's peak speed over it, a
+    fraction of that joint's limit; ``effort`` (c,) the price of holding the pose (0 for the
     neutral candidate, index 0); ``reach_centers``, ``reach_half`` (n_parts, 3) m the box
     each part's centre stays in over every recorded pose and ``reach_bound`` (n_parts,) m
     how far the part reaches from its centre; ``return_margins`` (c, len(RELEASE_S)) m the
@@ -217,6 +226,7 @@ class Candidates:
     centers: np.ndarray
     rotations: np.ndarray
     min_com_margin: np.ndarray
+    peak_speed: np.ndarray
     effort: np.ndarray
     step_s: float
     reach_centers: np.ndarray
@@ -237,11 +247,13 @@ def _guard_lookahead(twin: Twin) -> float:
 def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s: float,
              on_step: Callable[[Callable[[], BodyPose], np.ndarray], None],
              lookahead_s: float, nthread: int = 1, variant: Perturbation = AS_DESCRIBED
-             ) -> None:
+             ) -> np.ndarray:
     """Hold ``targets`` (k, n_joints) rad from the still pose in the twin, each simulation
     until its ``release_s`` (k,) s and then neutral, for ``duration_s``; call ``on_step``
     after every physics step with a function that returns the poses and with the CoMs
-    (k, 3) m. ``lookahead_s`` is the balance guard's (``_guard_lookahead``).
+    (k, 3) m. ``lookahead_s`` is the balance guard's (``_guard_lookahead``). Return (k,)
+    the fastest joint's peak speed over the motion, a fraction of that joint's limit, at
+    every physics step (``sim.evaluate`` samples it after each control step).
 
     The setpoints move as in ``sim.dodge.DodgeTask.step`` (the servos' profile, behind the
     balance guard), one simulation per row on a
@@ -276,6 +288,8 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
         return twin.pose_of(geom_xpos, geom_xmat, xmat, subtree_com)
 
     root = twin.root_body
+    limit = np.asarray(desc.max_speed, dtype=float)
+    peak = np.zeros(k)
     on_step(pose, subtree_com[:, root])
     margin = previous_margin = twin.polygon.signed_margin(subtree_com[:, root, :2])
     for step in range(round(duration_s / dt)):
@@ -289,7 +303,9 @@ def _rollout(twin: Twin, targets: np.ndarray, release_s: np.ndarray, duration_s:
         for _ in range(substeps):
             b.step(nstep=1, stage=mujoco.mjtStage.mjSTAGE_POS)
             on_step(pose, subtree_com[:, root])
+            np.maximum(peak, (np.abs(qvel[:, twin.joint_dof]) / limit).max(axis=1), out=peak)
         previous_margin, margin = margin, twin.polygon.signed_margin(subtree_com[:, root, :2])
+    return peak
 
 
 def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJECTORY_S,
@@ -310,8 +326,8 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
                              pose.body_rotations.copy(), pose.com.copy())]
 
     lookahead_s = _guard_lookahead(twin)
-    _rollout(twin, targets, np.full(len(targets), np.inf), duration_s, record, lookahead_s,
-             nthread)
+    peak = _rollout(twin, targets, np.full(len(targets), np.inf), duration_s, record,
+                    lookahead_s, nthread)
     least = np.stack(margins, axis=1).min(axis=1)
     for variant in BALANCE_VARIANTS:  # the balance must hold for a changed twin too
         margins.clear()
@@ -327,7 +343,7 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
     low, high = c.min(axis=(0, 1)), c.max(axis=(0, 1))
     return Candidates(
         actions=np.asarray(actions, dtype=np.float32), centers=c, rotations=r,
-        min_com_margin=least,
+        min_com_margin=least, peak_speed=peak,
         effort=holding_effort(twin, final[0], targets),
         step_s=twin.desc.control_period / twin.desc.n_substeps,
         reach_centers=(low + high) / 2, reach_half=(high - low) / 2, reach_bound=bound,
@@ -509,12 +525,15 @@ class PlannerPolicy:
         self.choose_margin_m = choose_margin_m
         self.keep_margin_m = keep_margin_m
         self.balance_margin_m = balance_margin_m
-        self.balanced = self.candidates.min_com_margin > balance_margin_m
-        self.balanced[0] = True  # the still body
+        self.allowed = ((self.candidates.min_com_margin > balance_margin_m)
+                        & (self.candidates.peak_speed <= MAX_SPEED_FRACTION))
+        """(c,) the candidates a choice may take: balanced by ``balance_margin_m`` over their
+        motion, and within ``MAX_SPEED_FRACTION`` of every joint's speed limit."""
+        self.allowed[0] = True  # the still body
         self._targets = twin.actions.targets(self.candidates.actions)  # (c, n_joints) rad
         self._hit_weight = twin.shapes.hit_weights
-        self._order = np.nonzero(self.balanced)[0][np.argsort(
-            self.candidates.effort[self.balanced], kind="stable")]
+        self._order = np.nonzero(self.allowed)[0][np.argsort(
+            self.candidates.effort[self.allowed], kind="stable")]
         self._last_near = -1
         self.neutral_com_z = float(twin.pose(np.zeros(twin.n_joints)).com[2])
         self.default_radius_m = float(load_config(twin.desc.name).throws.radius_m[1])
@@ -686,7 +705,7 @@ class PlannerPolicy:
         """Return the choice among the candidates (``_evaluate``'s arguments); a choice
         whose way back to neutral tips the body over (``_safe_return``) is struck off and
         the search goes on."""
-        allowed = self.balanced.copy()
+        allowed = self.allowed.copy()
         clearance = np.full(len(self.candidates.actions), np.nan)
         first = np.full(len(self.candidates.actions), -1)
         while True:
@@ -867,7 +886,7 @@ class PlannerPolicy:
     def _look_again(self, row: _Row, obs: np.ndarray, points: np.ndarray, steps: np.ndarray,
                     tick: int) -> Choice | None:
         """Return the cheapest of the next ``LOOK_AGAIN`` candidates (in turn round the
-        balanced ones, cheapest first; the held one left out) that clears the path
+        allowed ones, cheapest first; the held one left out) that clears the path
         ``points``, ``steps`` by ``choose_margin_m`` from where the body is in ``obs`` and
         comes back in balance, or None."""
         order = self._order[self._order != row.candidate]

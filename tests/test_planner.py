@@ -234,7 +234,7 @@ def test_a_held_best_effort_measures_the_grid_again_in_turn_against_each_new_est
         return clearances(points, steps, radius, candidates, *args)
 
     monkeypatch.setattr(planner, "clearances", recorded)
-    looks = -(-int(planner.balanced.sum()) // LOOK_AGAIN)
+    looks = -(-int(planner.allowed.sum()) // LOOK_AGAIN)
     moving = np.full(rig.n_joints, 0.5)  # the body has begun its motion (rad/s)
     for k in range(1, looks + 1):
         # Each tick the noisy estimate has moved by 3 mm: the held pose clears no better.
@@ -246,7 +246,7 @@ def test_a_held_best_effort_measures_the_grid_again_in_turn_against_each_new_est
     # (The held pose's own clearance is measured every tick too.)
     looked = np.concatenate([np.zeros(0, dtype=int), *(
         m for m in measured if not np.array_equal(m, [first.candidate]))])
-    others = np.nonzero(planner.balanced)[0]
+    others = np.nonzero(planner.allowed)[0]
     assert set(looked) == set(others[others != first.candidate])
 
 
@@ -271,6 +271,22 @@ def test_a_body_the_threat_gate_holds_is_planned_for_from_the_still_pose_again(
     assert held is not None and (held.candidate, held.reason) == (0, "clear"), planner.explain()
     # A body on its way holds the dodge it began, which still clears.
     assert moving is not None and moving.candidate == first.candidate, planner.explain(1)
+
+
+def test_a_pose_whose_joints_push_each_other_past_their_speed_limit_is_not_chosen(
+        rig: Twin, rig_config: DodgeConfig, planner: PlannerPolicy) -> None:
+    from sim.planner import MAX_SPEED_FRACTION
+
+    fast = planner.candidates.peak_speed > MAX_SPEED_FRACTION
+    assert fast.any() and not (planner.allowed & fast).any()
+    # Development throw 108 (head, 0.45 s): the cheapest pose that clears it (a half crouch,
+    # the waist turned, pitched and rolled) runs a joint to 1.004 of its limit; the one
+    # chosen instead, as cheap, peaks at 0.88.
+    throw = Throw((-0.2396, 1.5137, 1.6210), (0.4623, -3.1202, 0.6644), 0.0584,
+                  target="head", side="left")
+    result = run_throws(rig, rig_config, planner, [throw])[0]
+    assert result.outcome == "dodged"
+    assert result.peak_speed_fraction <= 1.0
 
 
 def test_clearance_is_the_path_s_distance_to_each_pose_when_it_gets_there(
