@@ -11,16 +11,17 @@
    is built, each candidate's targets are held from the still pose in the physics twin
    itself, the setpoints moving as the servos' profile moves them (speed and acceleration
    limits, the crouch coordinated) behind the balance guard, as in ``sim.dodge``, and the
-   part poses and the CoM's margin in the support polygon are recorded every physics
-   step. Each candidate's effort is the paper's step price of holding it
+   part poses, the CoM's margin in the support polygon and the fastest joint's speed are
+   recorded every physics step. Each candidate's effort is the paper's step price of holding it
    (``sim.rewards.step_alphas`` through Equation 1, less the still pose's), plus a little
    per radian of joint travel to break ties.
 3. The clearance of each candidate is the closest its parts come to the predicted path
    (``sim.geometry.part_distances``), each path point measured against the pose the
    candidate will have reached at the time the sphere gets there.
 4. It chooses: the still body (no motion) when the path clears it by ``choose_margin_m``;
-   otherwise the cheapest candidate that clears by that much and keeps the CoM
-   ``balance_margin_m`` inside the polygon; if none does, the one that clears most, or,
+   otherwise the cheapest candidate that clears by that much, keeps the CoM
+   ``balance_margin_m`` inside the polygon and every joint within ``MAX_SPEED_FRACTION`` of
+   its speed limit; if none does, the one that clears most, or,
    where every one would be hit, the one closest to clearing of those the sphere would
    first touch on the least vulnerable part (the hit score's weights: a forearm rather
    than the chest); mid-flight the one held so far (swapping one that does not clear for
@@ -30,8 +31,8 @@
    task returns the body to neutral once the sphere has passed, and a return begun while
    a deep crouch still goes down can tip the human over, so every candidate is also let
    go in the twin at 0.1-0.9 s in 0.1 s steps when the candidates are recorded
-   (``release_margins``), and a choice whose release near the time the sphere will leave
-   the body falls is struck off for the throw.
+   (``ways_back``), and a choice whose release near the time the sphere will leave the
+   body falls, or runs a joint past that speed, is struck off for the throw.
 5. It holds the choice while the sphere flies (checked again every tick with the new
    estimate; a choice that still clears by ``keep_margin_m`` is kept: hysteresis), and
    lets go once the sphere's remaining path no longer comes near the body; with no sphere
@@ -219,7 +220,9 @@ class Candidates:
     each part's centre stays in over every recorded pose and ``reach_bound`` (n_parts,) m
     how far the part reaches from its centre; ``return_margins`` (c, len(RELEASE_S)) m the
     CoM's least margin on the way back to neutral when let go at each of ``RELEASE_S``
-    (``release_margins``; -inf for a candidate that does not keep its balance held).
+    (``ways_back``; -inf for a candidate that does not keep its balance held) and
+    ``return_peaks`` (c, len(RELEASE_S)) the fastest joint's peak speed over that motion, a
+    fraction of its limit (inf for such a candidate).
     """
 
     actions: np.ndarray
@@ -233,6 +236,7 @@ class Candidates:
     reach_half: np.ndarray
     reach_bound: np.ndarray
     return_margins: np.ndarray
+    return_peaks: np.ndarray
 
     @property
     def n_steps(self) -> int:
@@ -312,7 +316,7 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
                       nthread: int = 1) -> Candidates:
     """Hold each of ``actions`` (c, 7) from the still pose in the twin; record the motion
     (``_rollout``) every physics step for ``duration_s``, and the way back to neutral of
-    each candidate that keeps its balance held (``release_margins``)."""
+    each candidate that keeps its balance held (``ways_back``)."""
     targets = twin.actions.targets(actions)
     centers, rotations, margins = [], [], []
     final: list[BodyPose] = []
@@ -341,20 +345,22 @@ def record_candidates(twin: Twin, actions: np.ndarray, duration_s: float = TRAJE
     bound = np.where(shapes.types == BOX, np.linalg.norm(shapes.sizes, axis=1),
                      shapes.sizes[:, 0] + np.where(shapes.types == CAPSULE, shapes.sizes[:, 1], 0))
     low, high = c.min(axis=(0, 1)), c.max(axis=(0, 1))
+    return_margins, return_peaks = _ways_back(twin, np.asarray(actions), least > 0,
+                                              lookahead_s, nthread)
     return Candidates(
         actions=np.asarray(actions, dtype=np.float32), centers=c, rotations=r,
         min_com_margin=least, peak_speed=peak,
         effort=holding_effort(twin, final[0], targets),
         step_s=twin.desc.control_period / twin.desc.n_substeps,
         reach_centers=(low + high) / 2, reach_half=(high - low) / 2, reach_bound=bound,
-        return_margins=_return_margins(twin, np.asarray(actions), least > 0, lookahead_s,
-                                       nthread))
+        return_margins=return_margins, return_peaks=return_peaks)
 
 
-def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, lookahead_s: float,
-                    nthread: int) -> np.ndarray:
-    """Return ``Candidates.return_margins`` for ``actions`` (c, 7), of which those ``held``
-    (c,) keep their balance: ``release_margins`` (20-45 s for the default grid), kept in
+def _ways_back(twin: Twin, actions: np.ndarray, held: np.ndarray, lookahead_s: float,
+               nthread: int) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``Candidates.return_margins`` and ``return_peaks`` for ``actions`` (c, 7), of
+    which those ``held`` (c,) keep their balance: ``ways_back`` (20-45 s for the default
+    grid), kept in
     ``sim.cache`` under the twin's model, its setpoints' paces, the guard's ``lookahead_s``,
     the inputs and this code."""
     # The setpoints' profile and return speeds (the description's fractions) are not in the
@@ -367,32 +373,35 @@ def _return_margins(twin: Twin, actions: np.ndarray, held: np.ndarray, lookahead
                           repr(lookahead_s),
                           modules=(sys.modules[__name__], sim.actions, sim.perturbation,
                                    sim.balance_guard))
-    shape = (len(actions), len(RELEASE_S))
-    margins = cache.load("planner-returns", key, shape)
-    if margins is None:
+    shape = (2, len(actions), len(RELEASE_S))
+    both = cache.load("planner-returns", key, shape)
+    if both is None:
         print(f"planner: letting each of {int(held.sum())} {twin.desc.name} poses go in the twin "
               f"to check its way back to neutral (once; kept in {cache.cache_dir()})",
               file=sys.stderr, flush=True)
-        margins = np.full(shape, -np.inf)
-        margins[held] = release_margins(twin, actions[held], nthread=nthread)
-        cache.store("planner-returns", key, margins)
-    return margins
+        both = np.stack([np.full(shape[1:], -np.inf), np.full(shape[1:], np.inf)])
+        both[0, held], both[1, held] = ways_back(twin, actions[held], nthread=nthread)
+        cache.store("planner-returns", key, both)
+    return both[0], both[1]
 
 
-def release_margins(twin: Twin, actions: np.ndarray, release_s: np.ndarray = RELEASE_S,
-                    return_s: float = RETURN_S,
-                    variants: tuple[Perturbation, ...] = (AS_DESCRIBED, *BALANCE_VARIANTS),
-                    nthread: int = 1) -> np.ndarray:
+def ways_back(twin: Twin, actions: np.ndarray, release_s: np.ndarray = RELEASE_S,
+              return_s: float = RETURN_S,
+              variants: tuple[Perturbation, ...] = (AS_DESCRIBED, *BALANCE_VARIANTS),
+              nthread: int = 1) -> tuple[np.ndarray, np.ndarray]:
     """Return (c, k) m the CoM's least margin in the support polygon when each of
     ``actions`` (c, 7) is held from the still pose and let go at each of ``release_s`` (k,)
-    s, followed ``return_s`` s on the way back to neutral: the task brings the body back once
+    s, followed ``return_s`` s on the way back to neutral, and (c, k) the fastest joint's
+    peak speed over that motion, a fraction of its limit. The task brings the body back once
     the sphere has passed, and a return begun while a deep crouch still goes down can tip it
-    over (the human's, let go 0.25-0.5 s into a full crouch with the waist pitched). The
-    least margin over the twin changed by each of ``variants``; one batch of c simulations
-    per release time and variant."""
+    over (the human's, let go 0.25-0.5 s into a full crouch with the waist pitched), or run
+    a knee past its speed limit (the rig's, from a crouch with the waist turned). The least
+    margin and the highest peak over the twin changed by each of ``variants``; one batch of
+    c simulations per release time and variant."""
     targets = twin.actions.targets(np.asarray(actions))
     lookahead_s = _guard_lookahead(twin)
     least = np.full((len(targets), len(release_s)), np.inf)
+    peak = np.zeros_like(least)
     for j, release in enumerate(np.asarray(release_s, dtype=float)):
         column = least[:, j]
 
@@ -401,9 +410,10 @@ def release_margins(twin: Twin, actions: np.ndarray, release_s: np.ndarray = REL
             np.minimum(column, twin.polygon.signed_margin(com[:, :2]), out=column)
 
         for variant in variants:
-            _rollout(twin, targets, np.full(len(targets), release), release + return_s,
-                     track, lookahead_s, nthread, variant)
-    return least
+            peak[:, j] = np.maximum(peak[:, j], _rollout(
+                twin, targets, np.full(len(targets), release), release + return_s, track,
+                lookahead_s, nthread, variant))
+    return least, peak
 
 
 _RECORDED: dict[str, Candidates] = {}
@@ -717,16 +727,18 @@ class PlannerPolicy:
             allowed[choice.candidate] = False
 
     def _safe_return(self, candidate: int, steps: np.ndarray) -> bool:
-        """Return whether the body keeps its balance on the way back from ``candidate`` if
-        let go when the sphere leaves: at the release times within ``RELEASE_WINDOW_S`` of
-        the last step of ``steps`` (the path's near the body), the last one if that is
-        later (``Candidates.return_margins``)."""
+        """Return whether the body keeps its balance, and its joints within
+        ``MAX_SPEED_FRACTION`` of their limits, on the way back from ``candidate`` if let go
+        when the sphere leaves: at the release times within ``RELEASE_WINDOW_S`` of the last
+        step of ``steps`` (the path's near the body), the last one if that is later
+        (``Candidates.return_margins``, ``return_peaks``)."""
         if candidate == 0:
             return True
-        leaves = float(steps.max(initial=0)) * self.candidates.step_s
+        c = self.candidates
+        leaves = float(steps.max(initial=0)) * c.step_s
         window = np.abs(RELEASE_S - min(leaves, float(RELEASE_S[-1]))) <= RELEASE_WINDOW_S + 1e-9
-        return bool(self.candidates.return_margins[candidate, window].min()
-                    > self.balance_margin_m)
+        return bool(c.return_margins[candidate, window].min() > self.balance_margin_m
+                    and c.return_peaks[candidate, window].max() <= MAX_SPEED_FRACTION)
 
     def _evaluate(self, clearance: np.ndarray, first: np.ndarray, allowed: np.ndarray,
                   points: np.ndarray, steps: np.ndarray, radius: float, start: np.ndarray,

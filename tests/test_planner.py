@@ -114,21 +114,21 @@ def test_way_back_from_a_deep_crouch_is_checked_behind_the_balance_guard(
         human: Twin, monkeypatch: pytest.MonkeyPatch) -> None:
     import sim.planner
     from sim.perturbation import Perturbation
-    from sim.planner import AS_DESCRIBED, release_margins
+    from sim.planner import AS_DESCRIBED, ways_back
 
     # Full crouch, waist pitched back: let go while the crouch still goes down, and the
     # return would tip the body over; behind the task's balance guard, which the recorded
     # motion goes through as the task's does, it keeps the feet (the setpoints stop).
     pose = np.array([1, 0, -1, 0, 0, 0, 0], dtype=np.float32)
     release = np.array([0.4, 0.8])
-    [guarded] = release_margins(human, pose[None], release, variants=(AS_DESCRIBED,))
+    [guarded], _ = ways_back(human, pose[None], release, variants=(AS_DESCRIBED,))
     assert (guarded > 0).all()
     # A heavier body sags further: the check holds for it too, and it comes closer.
     heavier = (AS_DESCRIBED, Perturbation(mass_scale=1.2))
-    assert release_margins(human, pose[None], release, variants=heavier).min() < guarded.min()
+    assert ways_back(human, pose[None], release, variants=heavier)[0].min() < guarded.min()
     with monkeypatch.context() as m:
         m.setattr(sim.planner, "guard_targets", lambda targets, *args: (targets, None))
-        [[early, late]] = release_margins(human, pose[None], release, variants=(AS_DESCRIBED,))
+        [[early, late]], _ = ways_back(human, pose[None], release, variants=(AS_DESCRIBED,))
     assert early < 0 < late
 
 
@@ -289,6 +289,28 @@ def test_a_pose_whose_joints_push_each_other_past_their_speed_limit_is_not_chose
     assert result.peak_speed_fraction <= 1.0
 
 
+def test_a_pose_whose_way_back_runs_a_joint_past_its_speed_limit_is_not_chosen(
+        planner: PlannerPolicy) -> None:
+    from sim.planner import MAX_SPEED_FRACTION, RELEASE_S, RELEASE_WINDOW_S
+
+    c = planner.candidates
+    windows = np.abs(RELEASE_S[:, None] - RELEASE_S[None, :]) <= RELEASE_WINDOW_S + 1e-9
+    steady = np.array([[c.return_margins[k, w].min() > planner.balance_margin_m
+                        for w in windows] for k in range(len(c.actions))])
+    fast = np.array([[c.return_peaks[k, w].max() > MAX_SPEED_FRACTION for w in windows]
+                     for k in range(len(c.actions))])
+    # Poses held in balance whose way back keeps its balance when let go at one release time
+    # but runs a joint past the limit (a knee, from a crouch with the waist turned), and at
+    # another keeps within it: the speed alone decides.
+    both = planner.allowed & (steady & fast).any(axis=1) & (steady & ~fast).any(axis=1)
+    assert both.sum() >= 1
+    for k in np.nonzero(both)[0][:5]:
+        for j in range(len(RELEASE_S)):
+            if steady[k, j]:
+                steps = np.array([round(RELEASE_S[j] / c.step_s)])
+                assert planner._safe_return(int(k), steps) is not fast[k, j]
+
+
 def test_clearance_is_the_path_s_distance_to_each_pose_when_it_gets_there(
         rig: Twin, planner: PlannerPolicy) -> None:
     from sim.geometry import part_distances
@@ -327,21 +349,23 @@ def test_clearance_is_the_path_s_distance_to_each_pose_when_it_gets_there(
 def test_way_back_is_recorded_once_and_then_read_from_the_cache(
         rig: Twin, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     import sim.planner
-    from sim.planner import RELEASE_S, record_candidates, release_margins
+    from sim.planner import RELEASE_S, record_candidates, ways_back
 
     monkeypatch.setenv("HIL_DODGE_CACHE", str(tmp_path))
     actions = candidate_grid()[[0, 1, 100, 700]]
     first = record_candidates(rig, actions)
     assert first.return_margins.shape == (4, len(RELEASE_S))
     held = first.min_com_margin > 0
-    np.testing.assert_allclose(first.return_margins[held],
-                               release_margins(rig, actions[held]))
+    margins, peaks = ways_back(rig, actions[held])
+    np.testing.assert_allclose(first.return_margins[held], margins)
+    np.testing.assert_allclose(first.return_peaks[held], peaks)
     assert (first.return_margins[~held] == -np.inf).all()
+    assert (first.return_peaks[~held] == np.inf).all()
 
     def refuse(*args: object, **kwargs: object) -> np.ndarray:
         raise AssertionError("measured again")
 
-    monkeypatch.setattr(sim.planner, "release_margins", refuse)
+    monkeypatch.setattr(sim.planner, "ways_back", refuse)
     again = record_candidates(rig, actions)
     np.testing.assert_array_equal(again.return_margins, first.return_margins)
     with pytest.raises(AssertionError, match="measured again"):
