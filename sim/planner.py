@@ -177,7 +177,10 @@ the rig's 636 balanced poses (20 of the human's 490), every one of the rig's wit
 waist turned, pitched and rolled at once, the joints push each other to 0.99-1.02 of it.
 Struck off, the rig's planner dodged the same 41.8% of the 600 development throws, with the
 same hit score, and peaked at 0.99 of a limit rather than 1.01 (5 throws over 1.0 before,
-none after)."""
+none after). A way back near the time the sphere leaves must keep within it too
+(``_safe_return``): let go at some release time, 26 of the rig's allowed poses ran a knee to
+up to 1.04 (from a crouch with the waist turned). With both the planner peaks at 0.96-0.99
+on every held-out family, the rig's and the human's."""
 TRAVEL_COST_PER_RAD = 0.001
 """Effort per radian of joint travel (breaks ties between poses of equal step price)."""
 
